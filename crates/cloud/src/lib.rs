@@ -1,0 +1,1 @@
+//! maploc-cloud: see Cargo.toml description.

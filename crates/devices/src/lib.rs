@@ -1,0 +1,1 @@
+//! maploc-devices: see Cargo.toml description.

@@ -1,0 +1,1 @@
+//! maploc-eval: see Cargo.toml description.

@@ -1,0 +1,1 @@
+//! maploc-formats: see Cargo.toml description.

@@ -1,0 +1,1 @@
+//! maploc-fusion: see Cargo.toml description.

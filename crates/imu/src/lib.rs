@@ -1,0 +1,1 @@
+//! maploc-imu: see Cargo.toml description.

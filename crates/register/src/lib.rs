@@ -1,0 +1,1 @@
+//! maploc-register: see Cargo.toml description.

@@ -1,0 +1,1 @@
+//! maploc-sim: see Cargo.toml description.

@@ -1,0 +1,3 @@
+//! End-to-end tests of the whole system. One module per area; add a `mod` line per file.
+
+mod binary;
