@@ -1,0 +1,573 @@
+//! Simulator configuration: scene, flight, rig, sensor noise and the injected faults.
+//!
+//! Every struct is serde with `deny_unknown_fields` and a `Default` that reproduces the real
+//! rig (Xtion PRO LIVE at 640x480 @ 30 Hz, PhidgetSpatial 1044 at 250 Hz, the design.md
+//! extrinsic). Units: metres, seconds, radians unless a field name says otherwise (`_deg`,
+//! `_hz`, `_gauss`, ...).
+
+use maploc_geom::{Intrinsics, Pose};
+use maploc_imu::MadgwickParams;
+use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+
+/// Which world to build.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneKind {
+    /// A furnished room (walls, floor, ceiling, tables, boxes, shelves), seeded variations.
+    Room,
+    /// A long corridor of flat walls: nearly featureless along its axis (the hard case).
+    Corridor,
+}
+
+/// Which flight to fly.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrajectoryKind {
+    /// The thesis test: a straight horizontal motion of ~9 s (hand-carried rig).
+    Thesis,
+    /// A hover with a few centimetres of drift.
+    Hover,
+    /// A figure-eight with yaw, moderate speed.
+    Figure8,
+    /// A fast figure-eight: >= 1.5 m/s, >= 120 deg/s yaw rate, >= 5 m/s^2.
+    Aggressive,
+}
+
+/// Depth-camera artefacts. `enabled = false` gives exact ray-cast depth (range limits still
+/// apply). Noise follows the structured-light disparity model: the disparity
+/// `d = focal_baseline / z` gets Gaussian noise of `sigma_coeff * focal_baseline` pixels, which
+/// is `sigma_z = sigma_coeff * z^2` in depth, and is quantized in steps of `disparity_step_px`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DepthNoise {
+    pub enabled: bool,
+    /// `sigma_z / z^2`, 1/m: 1.4e-3 gives 1.4 mm at 1 m and 12.6 mm at 3 m.
+    pub sigma_coeff: f64,
+    /// VGA focal length times the projector baseline, px * m (575.8 px * 0.075 m).
+    pub focal_baseline_px_m: f64,
+    /// Disparity quantization step, pixels (PS1080: 1/8 px sub-pixel disparity).
+    pub disparity_step_px: f64,
+    /// Depth rounding of the driver's output, metres (OpenNI2: 1 mm); 0 = none.
+    pub depth_resolution_m: f64,
+    /// Incidence angle (from the surface normal) where dropouts start, degrees.
+    pub grazing_start_deg: f64,
+    /// Incidence angle beyond which every pixel drops out, degrees.
+    pub grazing_full_deg: f64,
+    /// Probability that any pixel has no depth (speckle), 0..1.
+    pub random_dropout: f64,
+    /// Depth step between 4-neighbours that counts as an edge, metres.
+    pub edge_jump_m: f64,
+    /// Probability that a foreground edge pixel becomes a mixed ("flying") pixel, 0..1.
+    pub flying_probability: f64,
+}
+
+impl Default for DepthNoise {
+    fn default() -> Self {
+        DepthNoise {
+            enabled: true,
+            sigma_coeff: 1.4e-3,
+            focal_baseline_px_m: 575.8 * 0.075,
+            disparity_step_px: 0.125,
+            depth_resolution_m: 0.001,
+            grazing_start_deg: 70.0,
+            grazing_full_deg: 84.0,
+            random_dropout: 0.002,
+            edge_jump_m: 0.1,
+            flying_probability: 0.5,
+        }
+    }
+}
+
+impl DepthNoise {
+    /// Exact depth: no noise, quantization, dropouts or flying pixels.
+    pub fn off() -> Self {
+        DepthNoise {
+            enabled: false,
+            ..DepthNoise::default()
+        }
+    }
+}
+
+/// The depth camera and its timing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    pub width: u32,
+    pub height: u32,
+    pub rate_hz: f64,
+    /// `None`: the Xtion VGA intrinsics (`Intrinsics::xtion_vga()`) scaled to `width x height`.
+    pub intrinsics: Option<Intrinsics>,
+    pub min_range_m: f64,
+    pub max_range_m: f64,
+    /// Camera latency relative to the IMU, seconds: a frame rendered at true time `t` is
+    /// stamped `t + time_offset_s` (positive = the camera stamps late). A localizer must
+    /// subtract it (design.md `camera.time_offset`).
+    pub time_offset_s: f64,
+    /// True time of the first frame after the IMU's first sample, seconds.
+    pub first_frame_s: f64,
+    pub noise: DepthNoise,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            width: 640,
+            height: 480,
+            rate_hz: 30.0,
+            intrinsics: None,
+            min_range_m: 0.8,
+            max_range_m: 3.5,
+            time_offset_s: 0.0,
+            first_frame_s: 0.0,
+            noise: DepthNoise::default(),
+        }
+    }
+}
+
+impl CameraConfig {
+    /// The intrinsics in use: the configured ones, or the Xtion's scaled to the resolution.
+    pub fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics.unwrap_or_else(|| {
+            let k = Intrinsics::xtion_vga();
+            let (sx, sy) = (self.width as f64 / 640.0, self.height as f64 / 480.0);
+            Intrinsics {
+                fx: k.fx * sx,
+                fy: k.fy * sy,
+                cx: k.cx * sx,
+                cy: k.cy * sy,
+            }
+        })
+    }
+}
+
+/// IMU errors, per axis, in the body frame. White-noise sigmas are per sample at the IMU rate
+/// (the 1044_0 data-sheet figures ROS uses: 280 ug, 0.095 deg/s, 1.1 mG). The turn-on bias is
+/// drawn once per run (N(0, sigma) per axis); the bias then random-walks with the given
+/// density. Turn-on and random-walk figures are not on the data sheet: they are assumptions of
+/// the right order for a MEMS unit (the thesis measured accelerometer offsets of 0.12-0.18
+/// m/s^2 in its six-position test). Quantization and saturation are the device's
+/// (phidgetspatial-usb.md section 4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuNoise {
+    /// Master switch: `false` = exact specific force, rate and field (no bias, noise,
+    /// quantization or saturation).
+    pub enabled: bool,
+    pub accel_white_mps2: f64,
+    pub gyro_white_radps: f64,
+    pub mag_white_gauss: f64,
+    pub accel_turn_on_bias_mps2: f64,
+    pub gyro_turn_on_bias_radps: f64,
+    /// Accelerometer bias random walk, m/s^2 per sqrt(s).
+    pub accel_bias_walk: f64,
+    /// Gyro bias random walk, rad/s per sqrt(s).
+    pub gyro_bias_walk: f64,
+    /// Apply the device's count resolution and range limits.
+    pub quantize: bool,
+}
+
+impl Default for ImuNoise {
+    fn default() -> Self {
+        ImuNoise {
+            enabled: true,
+            accel_white_mps2: 280e-6 * STANDARD_GRAVITY,
+            gyro_white_radps: 0.095f64.to_radians(),
+            mag_white_gauss: 1.1e-3,
+            accel_turn_on_bias_mps2: 0.05,
+            gyro_turn_on_bias_radps: 0.2f64.to_radians(),
+            accel_bias_walk: 2e-4,
+            gyro_bias_walk: 2e-5,
+            quantize: true,
+        }
+    }
+}
+
+impl ImuNoise {
+    /// Exact measurements.
+    pub fn off() -> Self {
+        ImuNoise {
+            enabled: false,
+            ..ImuNoise::default()
+        }
+    }
+}
+
+/// The standard gravity used to express the accelerometer's milli-g figures.
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
+/// The IMU, its local magnetic field and the orientation filter that fills the quaternion.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuConfig {
+    pub rate_hz: f64,
+    /// Local gravity, m/s^2 (world -z).
+    pub gravity_mps2: f64,
+    /// Total field strength, gauss.
+    pub field_gauss: f64,
+    /// Inclination (dip) below the horizontal, degrees (positive: field points down, as in
+    /// the northern hemisphere).
+    pub inclination_deg: f64,
+    /// Declination: magnetic north is this far east of true north (world +y), degrees.
+    pub declination_deg: f64,
+    /// A magnetometer reading on every n-th sample (1044: every 2nd, 125 Hz).
+    pub mag_every: u32,
+    /// Length of the rest recording before the flight (`imu_calibration.txt`), seconds.
+    pub calibration_s: f64,
+    pub noise: ImuNoise,
+    /// The recorder's orientation filter (our Madgwick).
+    pub madgwick: MadgwickParams,
+}
+
+impl Default for ImuConfig {
+    fn default() -> Self {
+        ImuConfig {
+            rate_hz: 250.0,
+            gravity_mps2: 9.81,
+            field_gauss: 0.5,
+            inclination_deg: 60.0,
+            declination_deg: 0.0,
+            mag_every: 2,
+            calibration_s: 2.0,
+            noise: ImuNoise::default(),
+            madgwick: MadgwickParams::default(),
+        }
+    }
+}
+
+/// "Ghosting" of a map fused from many frames: parts of the surface appear twice, the copy
+/// slightly displaced (a drifting SLAM closing on itself).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ghosting {
+    /// Number of ghost copies.
+    pub copies: u32,
+    /// Fraction of the scene's surfaces (by patch) each copy duplicates, 0..1.
+    pub fraction: f64,
+    /// Translation of each copy, metres (random direction).
+    pub offset_m: f64,
+    /// Rotation of each copy about its patch, degrees (random axis).
+    pub rotation_deg: f64,
+}
+
+impl Default for Ghosting {
+    fn default() -> Self {
+        Ghosting {
+            copies: 1,
+            fraction: 0.3,
+            offset_m: 0.03,
+            rotation_deg: 1.0,
+        }
+    }
+}
+
+/// The prior map: a dense sampling of the scene's surfaces, in MAP.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapConfig {
+    /// Grid spacing of the surface samples, metres.
+    pub spacing_m: f64,
+    /// If set, the spacing is chosen to give about this many points (overrides `spacing_m`).
+    pub target_points: Option<usize>,
+    /// Gaussian noise on each map point along all axes, metres (a fused map is not exact).
+    pub noise_m: f64,
+    pub ghosting: Option<Ghosting>,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        MapConfig {
+            spacing_m: 0.02,
+            target_points: None,
+            noise_m: 0.002,
+            ghosting: None,
+        }
+    }
+}
+
+/// A MAP frame that is not level: `t_map_world` from roll/pitch/yaw (ZYX, degrees) and a
+/// translation, as an RGB-D SLAM map starting at some camera pose would be.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapTilt {
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub yaw_deg: f64,
+    pub translation_m: [f64; 3],
+}
+
+impl Default for MapTilt {
+    fn default() -> Self {
+        MapTilt {
+            roll_deg: 12.0,
+            pitch_deg: -17.0,
+            yaw_deg: 35.0,
+            translation_m: [-1.2, 0.7, -0.9],
+        }
+    }
+}
+
+impl MapTilt {
+    /// `T_map_world`.
+    pub fn t_map_world(&self) -> Pose {
+        Pose::from_parts(
+            Translation3::from(Vector3::from(self.translation_m)),
+            UnitQuaternion::from_euler_angles(
+                self.roll_deg.to_radians(),
+                self.pitch_deg.to_radians(),
+                self.yaw_deg.to_radians(),
+            ),
+        )
+    }
+}
+
+/// A "kidnap": at `t_s` (seconds of true time) the rig is carried elsewhere. The ground truth
+/// jumps by a rotation about the vertical through the flight area's centre followed by a
+/// horizontal shift; the IMU sees nothing of it (its accelerometer and gyro keep reading the
+/// continuous flight; the magnetometer reads the field in the new, true attitude). The
+/// simulator picks the first jump from a fixed candidate list that moves the rig at least
+/// `min_translation_m` and `min_rotation_deg` and keeps the rest of the flight clear of the
+/// scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Kidnap {
+    pub t_s: f64,
+    pub min_translation_m: f64,
+    pub min_rotation_deg: f64,
+}
+
+impl Default for Kidnap {
+    fn default() -> Self {
+        Kidnap {
+            t_s: 5.0,
+            min_translation_m: 0.5,
+            min_rotation_deg: 30.0,
+        }
+    }
+}
+
+/// A wrong `origin.txt`: the true start pose perturbed on the right by a rotation of
+/// `rotation_deg` and a translation of `translation_m` (child axes), random directions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OriginError {
+    pub translation_m: f64,
+    pub rotation_deg: f64,
+}
+
+impl Default for OriginError {
+    fn default() -> Self {
+        OriginError {
+            translation_m: 0.05,
+            rotation_deg: 3.0,
+        }
+    }
+}
+
+/// Everything one simulated sequence depends on. Same config -> byte-identical output.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    pub seed: u64,
+    pub scene: SceneKind,
+    /// Vary the scene's sizes and furniture with the seed (`false`: the nominal scene).
+    pub scene_variation: bool,
+    pub trajectory: TrajectoryKind,
+    /// Length of the sequence (true time), seconds.
+    pub duration_s: f64,
+    pub camera: CameraConfig,
+    pub imu: ImuConfig,
+    /// `T_imu_cam`: maps CAM (optical) points into IMU (body) coordinates.
+    pub t_imu_cam: Pose,
+    pub map: MapConfig,
+    /// `None`: MAP = WORLD (level).
+    pub map_tilt: Option<MapTilt>,
+    pub kidnap: Option<Kidnap>,
+    pub origin_error: Option<OriginError>,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            seed: 1,
+            scene: SceneKind::Room,
+            scene_variation: true,
+            trajectory: TrajectoryKind::Figure8,
+            duration_s: 10.0,
+            camera: CameraConfig::default(),
+            imu: ImuConfig::default(),
+            t_imu_cam: default_t_imu_cam(),
+            map: MapConfig::default(),
+            map_tilt: None,
+            kidnap: None,
+            origin_error: None,
+        }
+    }
+}
+
+/// design.md's extrinsic: rotation [[0,0,1],[-1,0,0],[0,-1,0]] (optical -> body axes) and
+/// translation (-0.06, 0, 0) m.
+pub fn default_t_imu_cam() -> Pose {
+    let r = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+    Pose::from_parts(
+        Translation3::new(-0.06, 0.0, 0.0),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+    )
+}
+
+impl SimConfig {
+    /// A small, fast configuration for tests: 160x120 depth, a 2 cm map, noise on.
+    pub fn small(trajectory: TrajectoryKind, duration_s: f64) -> Self {
+        SimConfig {
+            trajectory,
+            duration_s,
+            camera: CameraConfig {
+                width: 160,
+                height: 120,
+                ..CameraConfig::default()
+            },
+            ..SimConfig::default()
+        }
+    }
+
+    /// `T_map_world` of this configuration.
+    pub fn t_map_world(&self) -> Pose {
+        self.map_tilt
+            .as_ref()
+            .map_or_else(Pose::identity, MapTilt::t_map_world)
+    }
+
+    /// Checks every value the simulator relies on; the error names the field.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |field: &'static str, why: String| Err(SimError::Config { field, why });
+        let c = &self.camera;
+        let i = &self.imu;
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 3600.0) {
+            return bad(
+                "duration_s",
+                format!("{} s is not in (0, 3600]", self.duration_s),
+            );
+        }
+        if c.width == 0 || c.height == 0 || c.width > 4096 || c.height > 4096 {
+            return bad(
+                "camera.width/height",
+                format!("{}x{} is not within 1..4096", c.width, c.height),
+            );
+        }
+        if !(c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 1000.0) {
+            return bad(
+                "camera.rate_hz",
+                format!("{} is not in (0, 1000]", c.rate_hz),
+            );
+        }
+        let k = c.intrinsics();
+        if ![k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) || k.fx <= 0.0 || k.fy <= 0.0 {
+            return bad(
+                "camera.intrinsics",
+                format!("{k:?} needs finite values, fx, fy > 0"),
+            );
+        }
+        if !(c.min_range_m > 0.0 && c.max_range_m > c.min_range_m && c.max_range_m.is_finite()) {
+            return bad(
+                "camera.min_range_m/max_range_m",
+                format!(
+                    "{}..{} is not a positive, increasing range",
+                    c.min_range_m, c.max_range_m
+                ),
+            );
+        }
+        if !c.time_offset_s.is_finite() || c.time_offset_s.abs() > 1.0 {
+            return bad(
+                "camera.time_offset_s",
+                format!("{} is not within +-1 s", c.time_offset_s),
+            );
+        }
+        if !(c.first_frame_s.is_finite() && c.first_frame_s >= 0.0) {
+            return bad(
+                "camera.first_frame_s",
+                format!("{} is not >= 0", c.first_frame_s),
+            );
+        }
+        let n = &c.noise;
+        let probs = [n.random_dropout, n.flying_probability];
+        if probs.iter().any(|p| !(0.0..=1.0).contains(p)) {
+            return bad("camera.noise", "probabilities must be within 0..1".into());
+        }
+        if !(n.focal_baseline_px_m > 0.0
+            && n.sigma_coeff >= 0.0
+            && n.disparity_step_px >= 0.0
+            && n.depth_resolution_m >= 0.0
+            && n.edge_jump_m > 0.0
+            && n.grazing_start_deg < n.grazing_full_deg)
+        {
+            return bad(
+                "camera.noise",
+                "needs focal_baseline > 0, edge_jump > 0, non-negative sigma/steps and \
+                 grazing_start < grazing_full"
+                    .into(),
+            );
+        }
+        if !(i.rate_hz.is_finite() && i.rate_hz >= 1.0 && i.rate_hz <= 10_000.0) {
+            return bad("imu.rate_hz", format!("{} is not in [1, 10000]", i.rate_hz));
+        }
+        if i.mag_every == 0 {
+            return bad("imu.mag_every", "must be at least 1".into());
+        }
+        if !(i.calibration_s.is_finite() && i.calibration_s >= 0.0 && i.calibration_s <= 600.0) {
+            return bad(
+                "imu.calibration_s",
+                format!("{} is not in [0, 600]", i.calibration_s),
+            );
+        }
+        let imu_sigmas = [
+            i.noise.accel_white_mps2,
+            i.noise.gyro_white_radps,
+            i.noise.mag_white_gauss,
+            i.noise.accel_turn_on_bias_mps2,
+            i.noise.gyro_turn_on_bias_radps,
+            i.noise.accel_bias_walk,
+            i.noise.gyro_bias_walk,
+        ];
+        if imu_sigmas.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+            return bad("imu.noise", "sigmas must be finite and >= 0".into());
+        }
+        if !(i.gravity_mps2 > 0.0 && i.field_gauss >= 0.0) {
+            return bad("imu.gravity_mps2/field_gauss", "must be positive".into());
+        }
+        let m = &self.map;
+        let spacing_ok = m.spacing_m.is_finite() && m.spacing_m >= 0.002;
+        if !spacing_ok && m.target_points.is_none() {
+            return bad("map.spacing_m", format!("{} is below 2 mm", m.spacing_m));
+        }
+        if let Some(n) = m.target_points {
+            if !(1000..=20_000_000).contains(&n) {
+                return bad(
+                    "map.target_points",
+                    format!("{n} is not in 1000..=20000000"),
+                );
+            }
+        }
+        if let Some(g) = &m.ghosting {
+            if !(0.0..=1.0).contains(&g.fraction) || g.copies > 8 {
+                return bad(
+                    "map.ghosting",
+                    "fraction must be within 0..1, copies <= 8".into(),
+                );
+            }
+        }
+        if let Some(kd) = &self.kidnap {
+            if !(kd.t_s > 0.0 && kd.t_s < self.duration_s) {
+                return bad(
+                    "kidnap.t_s",
+                    format!(
+                        "{} s is not inside the sequence (0, {})",
+                        kd.t_s, self.duration_s
+                    ),
+                );
+            }
+        }
+        Ok(())
+    }
+}

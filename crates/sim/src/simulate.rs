@@ -1,0 +1,334 @@
+//! Putting it together: scene, map, flight, IMU and frames into a [`SimOutput`].
+
+use maploc_geom::pose::{exp, pose_distance};
+use maploc_geom::{
+    CloudFrame, ImuRecord, MonoTime, PointCloud, Pose, Sequence, StampedPose, Vector6,
+};
+use maploc_imu::Madgwick;
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{Kidnap, SimConfig};
+use crate::imu::{ImuSynth, TrueBias};
+use crate::render::Renderer;
+use crate::scene::Scene;
+use crate::surface::sample_map;
+use crate::trajectory::Trajectory;
+use crate::SimError;
+
+/// RNG streams, one per purpose (ChaCha8 stream ids).
+mod stream {
+    pub const SCENE: u64 = 1;
+    pub const MAP: u64 = 2;
+    pub const DEPTH: u64 = 3;
+    pub const IMU: u64 = 4;
+    pub const ORIGIN: u64 = 5;
+}
+
+/// The pose jump a kidnap injected.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct KidnapJump {
+    /// Stamp (sequence clock) of the first IMU sample after the jump.
+    pub t: MonoTime,
+    /// WORLD rigid motion applied on the left from then on: `T_world_imu = J * flight`.
+    pub j_world: Pose,
+    /// Size of the jump of `T_map_imu` at that instant: metres, radians.
+    pub translation_m: f64,
+    pub rotation_rad: f64,
+}
+
+/// Everything one simulation produces.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimOutput {
+    /// Frames (organized clouds in CAM), IMU records (orientation from our Madgwick), the
+    /// origin (perturbed when `origin_error` is set), the calibration rest recording and the
+    /// ground truth `t_map_imu` at every IMU stamp.
+    pub sequence: Sequence,
+    /// The prior map, MAP frame, unorganized.
+    pub map: PointCloud,
+    /// Per frame: indices (row-major, ascending) of the labelled mixed pixels still present.
+    pub flying_pixels: Vec<Vec<u32>>,
+    /// Biases contained in each sequence IMU sample (same stamps).
+    pub true_biases: Vec<TrueBias>,
+    /// Biases of each calibration sample (calibration clock).
+    pub calibration_biases: Vec<TrueBias>,
+    /// The true `t_map_imu` at the first IMU sample.
+    pub true_origin: Pose,
+    pub t_map_world: Pose,
+    /// Gravity in MAP, m/s^2 (not `-z` when the map is tilted).
+    pub gravity_map: Vector3<f64>,
+    /// True render time of each frame on the sequence clock (stamp minus the camera offset).
+    pub frame_render_times: Vec<MonoTime>,
+    /// Nanoseconds added to every true time to make the earliest stamp zero.
+    pub clock_shift: i64,
+    pub kidnap: Option<KidnapJump>,
+    /// The scene and flight, for tests and plots.
+    pub scene: Scene,
+    pub trajectory: Trajectory,
+    /// The configuration this was made from.
+    pub config: SimConfig,
+}
+
+fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(stream);
+    r
+}
+
+/// Runs the simulation. See the crate docs for frames and time.
+pub fn simulate(cfg: &SimConfig) -> Result<SimOutput, SimError> {
+    simulate_with_progress(cfg, |_, _| {})
+}
+
+/// [`simulate`], calling `progress(frames_done, frames_total)` after each rendered frame.
+pub fn simulate_with_progress(
+    cfg: &SimConfig,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<SimOutput, SimError> {
+    cfg.validate()?;
+    let scene = Scene::build(
+        cfg.scene,
+        cfg.scene_variation,
+        &mut rng_for(cfg.seed, stream::SCENE),
+    );
+    let mut trajectory = Trajectory::new(cfg.trajectory, scene.area);
+    if let Some(k) = &cfg.kidnap {
+        trajectory.jump = Some((k.t_s, choose_jump(&scene, &trajectory, k, cfg.duration_s)?));
+    }
+    let t_map_world = cfg.t_map_world();
+    let map = sample_map(
+        &scene,
+        &cfg.map,
+        &t_map_world,
+        &mut rng_for(cfg.seed, stream::MAP),
+    );
+
+    // True times, ns.
+    let imu_dt = (1e9 / cfg.imu.rate_hz).round() as i64;
+    let n_imu = (cfg.duration_s * 1e9) as i64 / imu_dt + 1;
+    let cam_dt = 1e9 / cfg.camera.rate_hz;
+    let first_frame = (cfg.camera.first_frame_s * 1e9).round() as i64;
+    let duration_ns = (cfg.duration_s * 1e9).round() as i64;
+    let render_times: Vec<i64> = (0..)
+        .map(|j| first_frame + (j as f64 * cam_dt).round() as i64)
+        .take_while(|&t| t <= duration_ns)
+        .collect();
+    let offset = (cfg.camera.time_offset_s * 1e9).round() as i64;
+    let earliest = render_times.first().map_or(0, |&t| t + offset).min(0);
+    let shift = -earliest;
+
+    // IMU: the rest recording, then the flight, one bias process and one filter throughout.
+    let mut rng_imu = rng_for(cfg.seed, stream::IMU);
+    let mut synth = ImuSynth::new(&cfg.imu, &mut rng_imu);
+    let mut ahrs = Madgwick::new(cfg.imu.madgwick);
+    let g = cfg.imu.gravity_mps2;
+    let mag_every = cfg.imu.mag_every as i64;
+    let n_cal = (cfg.imu.calibration_s * cfg.imu.rate_hz).round() as i64;
+    let start = trajectory.flight(0.0);
+    let mut calibration = Vec::with_capacity(n_cal as usize);
+    let mut calibration_biases = Vec::with_capacity(n_cal as usize);
+    let rest_force = start.specific_force(g);
+    for k in 0..n_cal {
+        let t = MonoTime(k * imu_dt);
+        let (s, b) = synth.measure(
+            t,
+            &rest_force,
+            &Vector3::zeros(),
+            &start.rotation,
+            k % mag_every == 0,
+            &mut rng_imu,
+        );
+        // The filter runs on one continuous clock: the rest recording ends one period
+        // before the flight's first sample.
+        let filt = maploc_geom::ImuSample {
+            t: MonoTime((k - n_cal) * imu_dt),
+            ..s
+        };
+        let orientation = ahrs.update(&filt);
+        calibration.push(ImuRecord {
+            sample: s,
+            orientation,
+        });
+        calibration_biases.push(b);
+    }
+    let mut imu = Vec::with_capacity(n_imu as usize);
+    let mut true_biases = Vec::with_capacity(n_imu as usize);
+    let mut ground_truth = Vec::with_capacity(n_imu as usize);
+    let mut kidnap = None;
+    for k in 0..n_imu {
+        let tau_ns = k * imu_dt;
+        let tau = tau_ns as f64 * 1e-9;
+        let m = trajectory.flight(tau);
+        let truth = trajectory.pose(tau);
+        let stamp = MonoTime(tau_ns + shift);
+        let (s, b) = synth.measure(
+            stamp,
+            &m.specific_force(g),
+            &m.omega_body,
+            &truth.rotation,
+            k % mag_every == 0,
+            &mut rng_imu,
+        );
+        let filt = maploc_geom::ImuSample {
+            t: MonoTime(tau_ns),
+            ..s
+        };
+        let orientation = ahrs.update(&filt);
+        imu.push(ImuRecord {
+            sample: s,
+            orientation,
+        });
+        true_biases.push(b);
+        let t_map_imu = t_map_world * truth;
+        if let (Some((tj, j)), None) = (trajectory.jump, &kidnap) {
+            if tau >= tj {
+                let before = t_map_world * m.pose();
+                let (dt, dr) = pose_distance(&before, &t_map_imu);
+                kidnap = Some(KidnapJump {
+                    t: stamp,
+                    j_world: j,
+                    translation_m: dt,
+                    rotation_rad: dr,
+                });
+            }
+        }
+        ground_truth.push(StampedPose {
+            t: stamp,
+            pose: t_map_imu,
+        });
+    }
+
+    // Frames.
+    let mut rng_depth = rng_for(cfg.seed, stream::DEPTH);
+    let cam = &cfg.camera;
+    let mut renderer = Renderer::new(cam.width, cam.height, cam.intrinsics());
+    let mut frames = Vec::with_capacity(render_times.len());
+    let mut flying_pixels = Vec::with_capacity(render_times.len());
+    let total = render_times.len();
+    for (j, &tau_ns) in render_times.iter().enumerate() {
+        let t_world_cam = trajectory.pose(tau_ns as f64 * 1e-9) * cfg.t_imu_cam;
+        let mut cloud = PointCloud::with_capacity((cam.width * cam.height) as usize);
+        let mut flying = Vec::new();
+        renderer.render(
+            &scene,
+            &t_world_cam,
+            cam,
+            &mut rng_depth,
+            &mut cloud,
+            &mut flying,
+        );
+        frames.push(CloudFrame {
+            t: MonoTime(tau_ns + offset + shift),
+            cloud,
+        });
+        flying_pixels.push(flying);
+        progress(j + 1, total);
+    }
+
+    let true_origin = t_map_world * trajectory.pose(0.0);
+    let origin = match &cfg.origin_error {
+        None => true_origin,
+        Some(e) => {
+            let mut r = rng_for(cfg.seed, stream::ORIGIN);
+            let rot = random_unit(&mut r) * e.rotation_deg.to_radians();
+            let tr = random_unit(&mut r) * e.translation_m;
+            true_origin * exp(&Vector6::new(rot.x, rot.y, rot.z, tr.x, tr.y, tr.z))
+        }
+    };
+    Ok(SimOutput {
+        sequence: Sequence {
+            frames,
+            imu,
+            origin,
+            calibration,
+            ground_truth,
+        },
+        map,
+        flying_pixels,
+        true_biases,
+        calibration_biases,
+        true_origin,
+        t_map_world,
+        gravity_map: t_map_world.rotation * Vector3::new(0.0, 0.0, -g),
+        frame_render_times: render_times.iter().map(|&t| MonoTime(t + shift)).collect(),
+        clock_shift: shift,
+        kidnap,
+        scene,
+        trajectory,
+        config: cfg.clone(),
+    })
+}
+
+fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+        let n: f64 = v.norm();
+        if n > 1e-3 && n <= 1.0 {
+            return v / n;
+        }
+    }
+}
+
+/// The rig's clearance to any surface along the kidnapped flight, metres.
+const JUMP_CLEARANCE_M: f64 = 0.3;
+
+/// Picks the first candidate jump (a turn about the vertical through the flight area's
+/// centre, then a horizontal shift) that is big enough and keeps the rest of the flight clear.
+fn choose_jump(
+    scene: &Scene,
+    tr: &Trajectory,
+    k: &Kidnap,
+    duration: f64,
+) -> Result<Pose, SimError> {
+    let c = scene.area.center;
+    let yaws = [
+        180.0, 150.0, -150.0, 120.0, -120.0, 90.0, -90.0, 60.0, -60.0, 45.0, -45.0, 35.0, -35.0,
+    ];
+    let shifts = [
+        (0.0, 0.0),
+        (0.6, 0.0),
+        (-0.6, 0.0),
+        (0.0, 0.6),
+        (0.0, -0.6),
+        (0.6, 0.6),
+        (-0.6, -0.6),
+    ];
+    let at = tr.flight(k.t_s).pose();
+    for &(sx, sy) in &shifts {
+        for &yaw in &yaws {
+            let yaw: f64 = yaw;
+            if yaw.abs() < k.min_rotation_deg {
+                continue;
+            }
+            let j = Pose::from_parts(
+                Translation3::new(c.x + sx, c.y + sy, 0.0),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw.to_radians()),
+            ) * Pose::from_parts(
+                Translation3::new(-c.x, -c.y, 0.0),
+                UnitQuaternion::identity(),
+            );
+            let (dt, _) = pose_distance(&at, &(j * at));
+            if dt < k.min_translation_m {
+                continue;
+            }
+            let steps = ((duration - k.t_s) / 0.05).ceil() as usize;
+            let clear = (0..=steps).all(|i| {
+                let t = (k.t_s + i as f64 * 0.05).min(duration);
+                let p = j * tr.flight(t).pose();
+                scene.clearance(&p.translation.vector) >= JUMP_CLEARANCE_M
+            });
+            if clear {
+                return Ok(j);
+            }
+        }
+    }
+    Err(SimError::Kidnap {
+        t_s: k.t_s,
+        why: format!(
+            "no candidate jump of at least {} m / {} deg keeps the rest of the flight {} m clear \
+             of the scene; lower the minimums or pick another time",
+            k.min_translation_m, k.min_rotation_deg, JUMP_CLEARANCE_M
+        ),
+    })
+}
