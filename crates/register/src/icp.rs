@@ -1,0 +1,536 @@
+//! The ICP driver: correspondence search, the two update rules and their stopping rules.
+//!
+//! # Point-to-point (PCL-compatible)
+//! Follows `pcl::IterativeClosestPoint` (PCL 1.13) with `TransformationEstimationSVD` and
+//! `DefaultConvergenceCriteria`:
+//! - the initial guess is applied first; each iteration pairs every source point with its exact
+//!   nearest map point (k-d tree), keeps pairs with squared distance `<= max_correspondence_distance^2`,
+//!   stops with too few pairs (PCL: fewer than 3), computes the SVD update from the moved points
+//!   and **left**-multiplies it onto the estimate (PCL: `final = delta * final`);
+//! - the stopping rules are checked after each update in PCL's order: iterations reached
+//!   `max_iterations`; the update's rotation cosine `>= transformation_rotation_epsilon` (or
+//!   `1 - transformation_epsilon`) and squared translation `<= transformation_epsilon`; the
+//!   absolute (`mse_absolute_epsilon`) then relative (`euclidean_fitness_epsilon`) change of
+//!   the mean squared pair distance measured *before* the update; each rule only fires after
+//!   `max_iterations_similar_transforms` consecutive similar iterations.
+//!
+//! Deliberate differences from PCL: running out of iterations is [`StopReason::MaxIterations`],
+//! not "converged"; a degenerate SVD (collinear or coincident pairs) is an error instead of an
+//! arbitrary rotation; NaN source points are skipped instead of being undefined behaviour; an
+//! optional `max_correction` bound reports divergence; arithmetic is f64 (PCL: float for
+//! `PointXYZ`); the result carries diagnostics PCL does not compute.
+//!
+//! # Point-to-plane (default)
+//! Gauss-Newton on SE(3) with right perturbation `T <- T exp([phi; rho])` (rotation first, the
+//! Jacobian of [`crate::diagnostics::plane_jacobian`]), iteratively reweighted by the robust
+//! kernel, with a coarse-to-fine correspondence gate ([`crate::Schedule`]) and the kernel scale
+//! tied to the gate. Correspondences come from the map's dense nearest-point grid (one array
+//! read per point) or the k-d tree, and only from map points with a good normal. The source is
+//! subsampled to `max_source_points` evenly strided points per iteration. Convergence is
+//! declared only at the final gate.
+
+use maploc_geom::cloud::is_finite;
+use maploc_geom::pose::{self, pose_distance};
+use maploc_geom::{PointCloud, Pose, Vector6};
+use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3};
+
+use crate::diagnostics::{covariance_and_degeneracy, plane_jacobian};
+use crate::error::RegisterError;
+use crate::map_index::MapIndex;
+use crate::params::{IcpParams, Method, Search};
+use crate::result::{RegistrationResult, StopReason};
+use crate::svd::CorrelationSums;
+
+/// Reusable ICP state: parameters (validated once) and the source sample buffer.
+pub struct Icp {
+    params: IcpParams,
+    sample: Vec<[f32; 3]>,
+}
+
+/// The estimate as a matrix and vector, for fast point transforms.
+#[derive(Copy, Clone)]
+struct Rt {
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+}
+
+impl Rt {
+    fn of(p: &Pose) -> Rt {
+        Rt {
+            r: *p.rotation.to_rotation_matrix().matrix(),
+            t: p.translation.vector,
+        }
+    }
+
+    #[inline]
+    fn apply(&self, p: &[f32; 3]) -> Vector3<f64> {
+        self.r * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + self.t
+    }
+}
+
+#[inline]
+fn v3(p: &[f32; 3]) -> Vector3<f64> {
+    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+#[inline]
+fn f32s(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// Correspondence lookup for a moved source point: map index.
+#[inline]
+fn lookup(map: &MapIndex, search: Search, q: &[f32; 3]) -> Option<usize> {
+    match search {
+        Search::KdTree => Some(map.nearest_exact(q).0),
+        Search::VoxelLookup => map
+            .grid
+            .as_ref()
+            .and_then(|g| g.nearest(q))
+            .map(|i| i as usize),
+    }
+}
+
+impl Icp {
+    /// Validates `params` and reserves the sample buffer.
+    pub fn new(params: IcpParams) -> Result<Icp, RegisterError> {
+        params.validate()?;
+        Ok(Icp {
+            params,
+            sample: Vec::with_capacity(if params.max_source_points > 0 {
+                params.max_source_points
+            } else {
+                0
+            }),
+        })
+    }
+
+    pub fn params(&self) -> &IcpParams {
+        &self.params
+    }
+
+    /// Registers `source` (any frame; for the localizer already in IMU axes) against `map`,
+    /// starting from `initial` (`t_map_source`, e.g. the predicted `t_map_imu`). NaN source
+    /// points are skipped. Allocates nothing once the sample buffer has reached its size (at
+    /// the first call at the latest).
+    pub fn align(
+        &mut self,
+        map: &MapIndex,
+        source: &PointCloud,
+        initial: &Pose,
+    ) -> Result<RegistrationResult, RegisterError> {
+        let q = initial.rotation.coords;
+        if !q.iter().all(|x| x.is_finite()) {
+            return Err(RegisterError::NonFiniteInitialGuess { what: "rotation" });
+        }
+        if !initial.translation.vector.iter().all(|x| x.is_finite()) {
+            return Err(RegisterError::NonFiniteInitialGuess {
+                what: "translation",
+            });
+        }
+        // Renormalise: a guess built from rounded numbers may be slightly off the unit sphere.
+        let initial = Pose::from_parts(
+            initial.translation,
+            nalgebra::UnitQuaternion::new_normalize(initial.rotation.into_inner()),
+        );
+        if self.params.search == Search::VoxelLookup && map.grid.is_none() {
+            return Err(RegisterError::InvalidParameter {
+                name: "search",
+                value: 0.0,
+                why: "voxel_lookup needs a MapIndex built with a grid (MapIndexParams::grid)",
+            });
+        }
+        let finite = self.fill_sample(source);
+        if finite == 0 {
+            return Err(RegisterError::EmptySource {
+                total: source.len(),
+            });
+        }
+        let (transform, iterations, stop) = match self.params.method {
+            Method::PointToPoint => self.run_point_to_point(map, &initial)?,
+            Method::PointToPlane => self.run_point_to_plane(map, source, &initial),
+        };
+        Ok(self.evaluate(map, source, finite, transform, iterations, stop))
+    }
+
+    /// Evenly strided finite points, at most `max_source_points` (0 = all). Returns the
+    /// number of finite points in `source`.
+    fn fill_sample(&mut self, source: &PointCloud) -> usize {
+        let finite = source.points.iter().filter(|p| is_finite(p)).count();
+        self.sample.clear();
+        let max = self.params.max_source_points;
+        let stride = if max == 0 || finite <= max {
+            1
+        } else {
+            finite.div_ceil(max)
+        };
+        for (k, p) in source.points.iter().filter(|p| is_finite(p)).enumerate() {
+            if k % stride == 0 {
+                self.sample.push([p.x, p.y, p.z]);
+            }
+        }
+        finite
+    }
+
+    fn run_point_to_point(
+        &self,
+        map: &MapIndex,
+        initial: &Pose,
+    ) -> Result<(Pose, u32, StopReason), RegisterError> {
+        let p = &self.params;
+        let gate = p.final_gate();
+        let gate2 = gate * gate;
+        let rot_threshold = p.rotation_cosine_threshold();
+        let mut t = *initial;
+        let mut prev_mse = f64::MAX;
+        let mut similar = 0u32;
+        let mut it = 0u32;
+        loop {
+            let rt = Rt::of(&t);
+            let mut sums = CorrelationSums::default();
+            let mut sq_sum = 0.0;
+            for s in &self.sample {
+                let q = rt.apply(s);
+                let Some(j) = lookup(map, p.search, &f32s(&q)) else {
+                    continue;
+                };
+                let m = v3(&map.points[j]);
+                let d2 = (q - m).norm_squared();
+                if d2 <= gate2 {
+                    sums.add(&q, &m);
+                    sq_sum += d2;
+                }
+            }
+            if sums.n < p.min_correspondences {
+                return Ok((t, it + 1, StopReason::TooFewCorrespondences));
+            }
+            let delta = sums
+                .solve()
+                .map_err(|singular_values| RegisterError::DegenerateSvd {
+                    iteration: it + 1,
+                    count: sums.n,
+                    singular_values,
+                })?;
+            let next = delta * t;
+            it += 1;
+            if !next.to_homogeneous().iter().all(|x| x.is_finite())
+                || self.out_of_bounds(initial, &next)
+            {
+                return Ok((t, it, StopReason::Diverged));
+            }
+            t = next;
+
+            // PCL's DefaultConvergenceCriteria, in its order.
+            if it >= p.max_iterations {
+                return Ok((t, it, StopReason::MaxIterations));
+            }
+            let mut is_similar = false;
+            let r = delta.rotation.to_rotation_matrix();
+            let cos_angle = 0.5 * (r.matrix().trace() - 1.0);
+            let translation_sqr = delta.translation.vector.norm_squared();
+            if cos_angle >= rot_threshold && translation_sqr <= p.transformation_epsilon {
+                if similar >= p.max_iterations_similar_transforms {
+                    return Ok((t, it, StopReason::TransformationEpsilon));
+                }
+                is_similar = true;
+            }
+            let mse = sq_sum / sums.n as f64;
+            let change = (mse - prev_mse).abs();
+            if change < p.mse_absolute_epsilon || change / prev_mse < p.euclidean_fitness_epsilon {
+                if similar >= p.max_iterations_similar_transforms {
+                    return Ok((t, it, StopReason::FitnessEpsilon));
+                }
+                is_similar = true;
+            }
+            similar = if is_similar { similar + 1 } else { 0 };
+            prev_mse = mse;
+        }
+    }
+
+    fn out_of_bounds(&self, initial: &Pose, t: &Pose) -> bool {
+        match self.params.max_correction {
+            Some(m) => {
+                let (dt, dr) = pose_distance(initial, t);
+                !(dt <= m.translation_m && dr <= m.rotation_rad)
+            }
+            None => false,
+        }
+    }
+
+    fn run_point_to_plane(
+        &self,
+        map: &MapIndex,
+        source: &PointCloud,
+        initial: &Pose,
+    ) -> (Pose, u32, StopReason) {
+        let p = &self.params;
+        let final_gate = p.final_gate();
+        let shrink = p.schedule.map_or(1.0, |s| s.shrink);
+        let mut gate = p.schedule.map_or(final_gate, |s| s.start_m.max(final_gate));
+        let rot_threshold = p.rotation_cosine_threshold();
+        let mut t = *initial;
+        let mut prev: Option<(f64, f64)> = None; // (gate, mse) of the previous iteration
+        for it in 1..=p.max_iterations {
+            let at_final = gate <= final_gate;
+            let point_to_point = p.point_to_point_above_m.is_some_and(|d| gate > d);
+            let scale = (p.kernel_scale_ratio * gate).max(p.kernel_min_scale_m);
+            let mut acc = Normal::new(Rt::of(&t), gate, scale, p.kernel);
+            if at_final && p.full_resolution_at_final_gate {
+                for pt in source.points.iter().filter(|p| is_finite(p)) {
+                    acc.add_plane(map, p.search, &[pt.x, pt.y, pt.z]);
+                }
+            } else if point_to_point {
+                for s in &self.sample {
+                    acc.add_point(map, p.search, s);
+                }
+            } else {
+                for s in &self.sample {
+                    acc.add_plane(map, p.search, s);
+                }
+            }
+            if acc.count < p.min_correspondences {
+                return (t, it, StopReason::TooFewCorrespondences);
+            }
+            let delta = solve_normal_equations(&acc.h, &acc.g);
+            let next = pose::perturb(&t, &delta);
+            if !delta.iter().all(|x| x.is_finite()) || self.out_of_bounds(initial, &next) {
+                return (t, it, StopReason::Diverged);
+            }
+            t = next;
+            let mse = acc.r2_sum / acc.count as f64;
+            if at_final {
+                let phi = Vector3::new(delta[0], delta[1], delta[2]);
+                let rho = Vector3::new(delta[3], delta[4], delta[5]);
+                if phi.norm().cos() >= rot_threshold
+                    && rho.norm_squared() <= p.transformation_epsilon
+                {
+                    return (t, it, StopReason::TransformationEpsilon);
+                }
+                // MSEs are only comparable under the same gate and point set.
+                if let Some((pg, pm)) = prev {
+                    let change = (mse - pm).abs();
+                    if pg == gate
+                        && (change < p.mse_absolute_epsilon
+                            || change / pm < p.euclidean_fitness_epsilon)
+                    {
+                        return (t, it, StopReason::FitnessEpsilon);
+                    }
+                }
+            }
+            prev = Some((gate, mse));
+            gate = (gate * shrink).max(final_gate);
+        }
+        (t, p.max_iterations, StopReason::MaxIterations)
+    }
+
+    /// Diagnostics of the final pose over every finite source point.
+    fn evaluate(
+        &self,
+        map: &MapIndex,
+        source: &PointCloud,
+        finite: usize,
+        transform: Pose,
+        iterations: u32,
+        stop: StopReason,
+    ) -> RegistrationResult {
+        let p = &self.params;
+        let gate = p.final_gate();
+        let gate2 = gate * gate;
+        let rt = Rt::of(&transform);
+        let mut h = Matrix6::<f64>::zeros();
+        let mut correspondences = 0usize;
+        let mut d2_sum = 0.0;
+        let mut plane_count = 0usize;
+        let mut r2_sum = 0.0;
+        for pt in source.points.iter().filter(|p| is_finite(p)) {
+            let s = [pt.x, pt.y, pt.z];
+            let q = rt.apply(&s);
+            let Some(j) = lookup(map, p.search, &f32s(&q)) else {
+                continue;
+            };
+            let diff = q - v3(&map.points[j]);
+            let d2 = diff.norm_squared();
+            if d2 > gate2 {
+                continue;
+            }
+            correspondences += 1;
+            d2_sum += d2;
+            if map.normal_ok[j] {
+                let n = v3(&map.normals[j]);
+                let r = n.dot(&diff);
+                let jac = plane_jacobian(&v3(&s), &(rt.r.transpose() * n));
+                h += jac * jac.transpose();
+                plane_count += 1;
+                r2_sum += r * r;
+            }
+        }
+        let residual_variance = if plane_count > 6 {
+            r2_sum / (plane_count - 6) as f64
+        } else {
+            f64::MAX.sqrt()
+        };
+        let (covariance, degeneracy) = covariance_and_degeneracy(
+            &h,
+            residual_variance,
+            &p.covariance,
+            p.degeneracy_condition_max,
+        );
+        RegistrationResult {
+            transform,
+            iterations,
+            stop,
+            fitness: if correspondences > 0 {
+                d2_sum / correspondences as f64
+            } else {
+                f64::MAX
+            },
+            correspondences,
+            inlier_ratio: correspondences as f64 / finite as f64,
+            inlier_rmse: if plane_count > 0 {
+                (r2_sum / plane_count as f64).sqrt()
+            } else {
+                0.0
+            },
+            information: h,
+            covariance,
+            degeneracy,
+        }
+    }
+}
+
+/// Gauss-Newton normal equations of one iteration, robustly weighted.
+struct Normal {
+    rt: Rt,
+    gate2: f64,
+    scale: f64,
+    kernel: crate::params::RobustKernel,
+    h: Matrix6<f64>,
+    g: Vector6,
+    count: usize,
+    r2_sum: f64,
+}
+
+impl Normal {
+    fn new(rt: Rt, gate: f64, scale: f64, kernel: crate::params::RobustKernel) -> Self {
+        Normal {
+            rt,
+            gate2: gate * gate,
+            scale,
+            kernel,
+            h: Matrix6::zeros(),
+            g: Vector6::zeros(),
+            count: 0,
+            r2_sum: 0.0,
+        }
+    }
+
+    #[inline]
+    fn weight(&self, r: f64) -> f64 {
+        if self.scale.is_finite() {
+            self.kernel.weight(r, self.scale)
+        } else {
+            1.0
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, s: &Vector3<f64>, k: &Vector3<f64>, r: f64, w: f64) {
+        let jac = plane_jacobian(s, k);
+        self.h += (w * jac) * jac.transpose();
+        self.g += (w * r) * jac;
+    }
+
+    /// One point-to-plane residual `n . (T s - m)` against a map point with a good normal.
+    #[inline]
+    fn add_plane(&mut self, map: &MapIndex, search: Search, s: &[f32; 3]) {
+        let q = self.rt.apply(s);
+        let Some(j) = lookup(map, search, &f32s(&q)) else {
+            return;
+        };
+        if !map.normal_ok[j] {
+            return;
+        }
+        let diff = q - v3(&map.points[j]);
+        if diff.norm_squared() > self.gate2 {
+            return;
+        }
+        let n = v3(&map.normals[j]);
+        let r = n.dot(&diff);
+        let w = self.weight(r);
+        self.push(&v3(s), &(self.rt.r.transpose() * n), r, w);
+        self.count += 1;
+        self.r2_sum += r * r;
+    }
+
+    /// One point-to-point residual `T s - m`, as three plane residuals along the MAP axes
+    /// (same Jacobian rows), weighted by the kernel of its length. Used while the gate is
+    /// coarse: it has a wider basin than point-to-plane when the nearest map point lies on a
+    /// different surface than the true one.
+    #[inline]
+    fn add_point(&mut self, map: &MapIndex, search: Search, s: &[f32; 3]) {
+        let q = self.rt.apply(s);
+        let Some(j) = lookup(map, search, &f32s(&q)) else {
+            return;
+        };
+        let diff = q - v3(&map.points[j]);
+        let d2 = diff.norm_squared();
+        if d2 > self.gate2 {
+            return;
+        }
+        let w = self.weight(d2.sqrt());
+        let sv = v3(s);
+        let rt_r = self.rt.r.transpose();
+        for a in 0..3 {
+            let k = rt_r.column(a).into_owned();
+            self.push(&sv, &k, diff[a], w);
+        }
+        self.count += 1;
+        self.r2_sum += d2;
+    }
+}
+
+/// Solves `H delta = -g`; when `H` is not positive definite, the pseudo-inverse over the
+/// well-determined eigen-directions, so an unconstrained direction stays at the guess instead
+/// of receiving an arbitrary step.
+fn solve_normal_equations(h: &Matrix6<f64>, g: &Vector6) -> Vector6 {
+    if let Some(ch) = h.cholesky() {
+        let d = ch.solve(&(-g));
+        if d.iter().all(|x| x.is_finite()) {
+            return d;
+        }
+    }
+    let eig = SymmetricEigen::new(*h);
+    let lmax = eig.eigenvalues.iter().copied().fold(0.0f64, f64::max);
+    let mut d = Vector6::zeros();
+    for i in 0..6 {
+        let l = eig.eigenvalues[i];
+        if l > lmax * 1e-9 && l > 0.0 {
+            let v = eig.eigenvectors.column(i);
+            d -= v * (v.dot(g) / l);
+        }
+    }
+    d
+}
+
+/// PCL's `Registration::getFitnessScore(max_range)`: mean squared distance from each finite
+/// source point, moved by `transform`, to its exact nearest map point, over the points whose
+/// squared distance is `<= max_range` (PCL compares the squared distance with `max_range`
+/// itself, not its square; pass `f64::MAX` for PCL's default). `f64::MAX` when no point qualifies.
+pub fn fitness_score(map: &MapIndex, source: &PointCloud, transform: &Pose, max_range: f64) -> f64 {
+    let rt = Rt::of(transform);
+    let (mut sum, mut n) = (0.0, 0usize);
+    for pt in source.points.iter().filter(|p| is_finite(p)) {
+        let q = rt.apply(&[pt.x, pt.y, pt.z]);
+        let (j, _) = map.nearest_exact(&f32s(&q));
+        let d2 = (q - v3(&map.points[j])).norm_squared();
+        if d2 <= max_range {
+            sum += d2;
+            n += 1;
+        }
+    }
+    if n > 0 {
+        sum / n as f64
+    } else {
+        f64::MAX
+    }
+}
