@@ -1,0 +1,238 @@
+//! The cloud half: per frame, filter -> CAM to IMU axes -> registration from the predicted
+//! pose (or multi-start acquisition) -> quality gates -> a [`Correction`].
+
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+
+use maploc_geom::cloud::is_finite;
+use maploc_geom::{CloudFrame, PointCloud, Pose};
+
+use crate::gate::QualityGate;
+use crate::measurement::measurement;
+use crate::params::{LocalizerParams, Mode};
+use crate::registrar::{Effort, FrameFilter, Registrar, Registration};
+use crate::types::{Correction, PoseEstimate, RejectReason, TrackingState};
+
+/// One multi-start offset: yaw about gravity (rad) and a translation normal to it (m).
+#[derive(Copy, Clone, Debug, PartialEq)]
+struct Start {
+    yaw: f64,
+    a: f64,
+    b: f64,
+}
+
+/// The cloud half of the localizer, generic over the frame filter and registration engine.
+pub struct CloudSide<F: FrameFilter, R: Registrar> {
+    params: LocalizerParams,
+    filter: F,
+    registrar: R,
+    t_imu_cam: Isometry3<f32>,
+    up: Unit<Vector3<f64>>,
+    filtered: PointCloud,
+    source: PointCloud,
+    coarse: PointCloud,
+    starts: Vec<Start>,
+    ranked: Vec<(f64, Registration)>,
+}
+
+impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
+    /// `gravity_map`: gravity in MAP (from the IMU side); acquisition yaws about it.
+    pub fn new(
+        params: &LocalizerParams,
+        filter: F,
+        registrar: R,
+        gravity_map: Vector3<f64>,
+    ) -> Result<Self, String> {
+        let t = params.rig.t_imu_cam.pose()?;
+        let ra = &params.reacquire;
+        let mut starts = Vec::new();
+        let (ny, nt) = (ra.yaw_steps as i32, ra.translation_steps as i32);
+        for iy in -ny..=ny {
+            for ia in -nt..=nt {
+                for ib in -nt..=nt {
+                    starts.push(Start {
+                        yaw: iy as f64 * ra.yaw_step,
+                        a: ia as f64 * ra.translation_step,
+                        b: ib as f64 * ra.translation_step,
+                    });
+                }
+            }
+        }
+        // Nearest starts first: ties in the coarse ranking go to the smaller offset.
+        starts.sort_by(|x, y| {
+            let n = |s: &Start| s.yaw.abs() + s.a.abs() + s.b.abs();
+            n(x).total_cmp(&n(y))
+        });
+        Ok(CloudSide {
+            params: *params,
+            filter,
+            registrar,
+            t_imu_cam: t.cast::<f32>(),
+            up: Unit::new_normalize(-gravity_map),
+            filtered: PointCloud::with_capacity(320 * 240),
+            source: PointCloud::with_capacity(320 * 240),
+            coarse: PointCloud::with_capacity(ra.coarse_points + 1),
+            ranked: Vec::with_capacity(starts.len()),
+            starts,
+        })
+    }
+
+    pub fn registrar_mut(&mut self) -> &mut R {
+        &mut self.registrar
+    }
+
+    /// The last filtered frame in IMU axes (for drawing and debugging).
+    pub fn source(&self) -> &PointCloud {
+        &self.source
+    }
+
+    /// Filters and transforms a frame into `self.source` (IMU axes). Returns finite raw points.
+    pub fn prepare(&mut self, frame: &CloudFrame) -> usize {
+        let raw = frame.cloud.points.iter().filter(|p| is_finite(p)).count();
+        self.filter.filter(&frame.cloud, &mut self.filtered);
+        self.source.clear();
+        let t = self.t_imu_cam;
+        self.source.points.extend(
+            self.filtered
+                .points
+                .iter()
+                .filter(|p| is_finite(p))
+                .map(|p| t * p),
+        );
+        self.source.set_unorganized();
+        raw
+    }
+
+    fn wants_acquisition(&self, predicted: &PoseEstimate) -> bool {
+        let ra = &self.params.reacquire;
+        self.params.mode == Mode::Eskf
+            && ra.enabled
+            && (predicted.state == TrackingState::Lost
+                || predicted.sigma_position() > ra.trigger_sigma_position
+                || predicted.sigma_rotation() > ra.trigger_sigma_rotation)
+    }
+
+    fn quality_gate(&self, acquisition: bool) -> QualityGate {
+        let g = &self.params.gate;
+        match (self.params.mode, acquisition) {
+            // The thesis accepted every converged fix; only non-convergence is caught.
+            (Mode::Thesis, _) => QualityGate {
+                min_correspondences: 3,
+                min_inlier_ratio: 0.0,
+                max_inlier_rmse: f64::INFINITY,
+            },
+            (Mode::Eskf, false) => QualityGate::tracking(g),
+            (Mode::Eskf, true) => QualityGate {
+                min_correspondences: g.min_correspondences,
+                min_inlier_ratio: self.params.reacquire.min_inlier_ratio,
+                max_inlier_rmse: self.params.reacquire.max_inlier_rmse,
+            },
+        }
+    }
+
+    /// Capture time of a frame on the IMU clock (stamp + `rig.camera_time_offset_s`).
+    pub fn capture_time(&self, frame: &CloudFrame) -> maploc_geom::MonoTime {
+        frame.t + (self.params.rig.camera_time_offset_s * 1e9).round() as i64
+    }
+
+    /// One frame against the map from `predicted` (the estimate at the frame's capture time):
+    /// [`Self::prepare`] then [`Self::register`].
+    pub fn on_frame(&mut self, frame: &CloudFrame, predicted: &PoseEstimate) -> Correction {
+        let raw = self.prepare(frame);
+        self.register(self.capture_time(frame), raw, predicted)
+    }
+
+    /// Registration of the prepared source and the quality gates.
+    pub fn register(
+        &mut self,
+        t_capture: maploc_geom::MonoTime,
+        points_raw: usize,
+        predicted: &PoseEstimate,
+    ) -> Correction {
+        let acquisition = self.wants_acquisition(predicted);
+        let mut c = Correction {
+            t_capture,
+            initial: predicted.t_map_imu,
+            registration: None,
+            measurement: None,
+            rejected: None,
+            acquisition,
+            starts: 0,
+            points_raw,
+            points_filtered: self.source.len(),
+        };
+        if self.source.len() < self.params.gate.min_points {
+            c.rejected = Some(RejectReason::TooFewPoints {
+                points: self.source.len(),
+            });
+            return c;
+        }
+        let reg = if acquisition {
+            self.acquire(&predicted.t_map_imu, &mut c.starts)
+        } else {
+            c.starts = 1;
+            self.registrar
+                .align(&self.source, &predicted.t_map_imu, Effort::Full)
+                .ok()
+        };
+        let Some(reg) = reg else {
+            c.rejected = Some(RejectReason::RegistrationFailed);
+            return c;
+        };
+        c.registration = Some(reg);
+        match self.quality_gate(acquisition).check(&reg) {
+            Ok(()) => c.measurement = Some(measurement(&reg, &self.params.measurement)),
+            Err(r) => c.rejected = Some(r),
+        }
+        c
+    }
+
+    /// Multi-start: coarse registrations from a yaw x translation grid around the prediction
+    /// on a subsampled source, the best few refined at full effort; the best refined result
+    /// (highest inlier ratio, then lowest residual) is returned.
+    fn acquire(&mut self, predicted: &Pose, starts_tried: &mut u32) -> Option<Registration> {
+        let ra = self.params.reacquire;
+        let step = (self.source.len() / ra.coarse_points.max(1)).max(1);
+        self.coarse.clear();
+        self.coarse
+            .points
+            .extend(self.source.points.iter().step_by(step).copied());
+        self.coarse.set_unorganized();
+        // Two axes normal to "up".
+        let up = self.up.into_inner();
+        let helper = if up.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let e1 = up.cross(&helper).normalize();
+        let e2 = up.cross(&e1);
+        self.ranked.clear();
+        for s in &self.starts {
+            let rot = UnitQuaternion::from_axis_angle(&self.up, s.yaw) * predicted.rotation;
+            let pos = predicted.translation.vector + e1 * s.a + e2 * s.b;
+            let guess = Pose::from_parts(Translation3::from(pos), rot);
+            *starts_tried += 1;
+            if let Ok(r) = self.registrar.align(&self.coarse, &guess, Effort::Coarse) {
+                if r.converged {
+                    self.ranked.push((score(&r), r));
+                }
+            }
+        }
+        self.ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut best: Option<(f64, Registration)> = None;
+        for i in 0..self.ranked.len().min(ra.refine_best.max(1)) {
+            let guess = self.ranked[i].1.transform;
+            if let Ok(r) = self.registrar.align(&self.source, &guess, Effort::Full) {
+                if r.converged && best.as_ref().is_none_or(|b| score(&r) > b.0) {
+                    best = Some((score(&r), r));
+                }
+            }
+        }
+        best.map(|b| b.1)
+    }
+}
+
+/// Higher is better: inlier ratio, with the residual (in cm) as a tie-breaker.
+fn score(r: &Registration) -> f64 {
+    r.inlier_ratio - r.inlier_rmse
+}

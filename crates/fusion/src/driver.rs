@@ -1,0 +1,310 @@
+//! Offline driver shared by `replay`, `demo` and the end-to-end tests: runs a sequence through
+//! a [`Localizer`] in timestamp order on one thread, emulating live behaviour.
+//!
+//! Live, the correction for a frame captured at `t` reaches the IMU side some time later.
+//! Here a configured latency plays that role, deterministically: the correction is applied
+//! when the IMU stream reaches `t + latency`. Two models: pipelined (default; the cloud side
+//! keeps up with the frame rate and every frame's fix arrives `latency` late), or a single
+//! worker whose every frame takes `latency` to process: frames arriving while it is busy wait
+//! in a single latest-wins slot and older ones are dropped (the daemon's hand-off). Every estimate is recorded right after its
+//! IMU sample, before anything later is known: the written trajectory is causal.
+//!
+//! Time measurement is injected (`clock`), so this module stays pure.
+
+use serde::Serialize;
+
+use maploc_geom::{MonoTime, Sequence};
+
+use crate::imu_side::FixStats;
+use crate::localizer::Localizer;
+use crate::registrar::{FrameFilter, Registrar};
+use crate::types::{Correction, PoseEstimate, TrackingState, Verdict};
+
+#[derive(Copy, Clone, Debug, Default, PartialEq, Serialize)]
+pub struct DriverParams {
+    /// Emulated processing latency of one frame, seconds.
+    pub latency_s: f64,
+    /// One cloud worker busy for `latency_s` per frame (drops frames) instead of a pipeline.
+    pub single_worker: bool,
+}
+
+/// Running min / max / mean of a duration in nanoseconds.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Timing {
+    pub count: u64,
+    pub total_ns: u64,
+    pub min_ns: u64,
+    pub max_ns: u64,
+}
+
+impl Timing {
+    pub fn add(&mut self, ns: u64) {
+        if self.count == 0 || ns < self.min_ns {
+            self.min_ns = ns;
+        }
+        self.max_ns = self.max_ns.max(ns);
+        self.total_ns += ns;
+        self.count += 1;
+    }
+
+    pub fn mean_ns(&self) -> f64 {
+        if self.count == 0 {
+            0.0
+        } else {
+            self.total_ns as f64 / self.count as f64
+        }
+    }
+}
+
+/// Per-stage timings.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Timings {
+    pub imu_step: Timing,
+    /// NaN removal + filter chain + CAM -> IMU.
+    pub frame_prepare: Timing,
+    /// Registration (all starts) + gates.
+    pub frame_register: Timing,
+    pub frame_apply: Timing,
+    pub frame_total: Timing,
+}
+
+/// What happened to one frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameLog {
+    pub index: usize,
+    /// Capture time (IMU clock), seconds.
+    pub t_capture_s: f64,
+    /// When the correction was applied, seconds.
+    pub t_applied_s: f64,
+    /// "accepted", "partial", "reacquired" or "rejected:<reason>".
+    pub verdict: String,
+    pub state: TrackingState,
+    pub nis: Option<f64>,
+    pub acquisition: bool,
+    pub starts: u32,
+    pub points_raw: usize,
+    pub points_filtered: usize,
+    pub iterations: Option<u32>,
+    pub fitness: Option<f64>,
+    pub inlier_ratio: Option<f64>,
+    pub inlier_rmse: Option<f64>,
+    pub degenerate_dims: u8,
+    pub weakest_direction: Option<[f64; 6]>,
+    /// Wall time of prepare + register for this frame, ms.
+    pub processing_ms: f64,
+}
+
+/// Progress report, every ~1 % of IMU samples.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Progress {
+    pub imu_done: usize,
+    pub imu_total: usize,
+    pub frames_done: usize,
+    pub sequence_time_s: f64,
+    pub state: TrackingState,
+}
+
+/// Result of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunResult {
+    #[serde(skip)]
+    pub estimates: Vec<PoseEstimate>,
+    pub frames: Vec<FrameLog>,
+    pub frames_total: usize,
+    /// Frames replaced in the busy slot by a newer one, or left after the last IMU sample.
+    pub frames_dropped: usize,
+    pub seconds_tracking: f64,
+    pub seconds_degraded: f64,
+    pub seconds_lost: f64,
+    pub stats: FixStats,
+    pub timings: Timings,
+}
+
+impl RunResult {
+    pub fn frames_accepted(&self) -> usize {
+        self.frames
+            .iter()
+            .filter(|f| !f.verdict.starts_with("rejected"))
+            .count()
+    }
+    pub fn frames_rejected(&self) -> usize {
+        self.frames.len() - self.frames_accepted()
+    }
+    /// Estimate samples in LOST.
+    pub fn lost_samples(&self) -> usize {
+        self.estimates
+            .iter()
+            .filter(|e| e.state == TrackingState::Lost)
+            .count()
+    }
+}
+
+struct InFlight {
+    index: usize,
+    ready: MonoTime,
+    correction: Correction,
+    processing_ns: u64,
+}
+
+/// Runs `seq` through `loc`. `clock` returns a monotonic nanosecond reading (use a constant
+/// in tests); `progress` is called about 100 times.
+pub fn run<F: FrameFilter, R: Registrar>(
+    loc: &mut Localizer<F, R>,
+    seq: &Sequence,
+    params: &DriverParams,
+    clock: &mut dyn FnMut() -> u64,
+    progress: &mut dyn FnMut(&Progress),
+) -> RunResult {
+    let latency = (params.latency_s.max(0.0) * 1e9).round() as i64;
+    let mut order: Vec<usize> = (0..seq.frames.len()).collect();
+    order.sort_by_key(|&i| loc.cloud.capture_time(&seq.frames[i]));
+    let mut out = RunResult {
+        estimates: Vec::with_capacity(seq.imu.len()),
+        frames: Vec::with_capacity(seq.frames.len()),
+        frames_total: seq.frames.len(),
+        frames_dropped: 0,
+        seconds_tracking: 0.0,
+        seconds_degraded: 0.0,
+        seconds_lost: 0.0,
+        stats: FixStats::default(),
+        timings: Timings::default(),
+    };
+    let mut next = 0usize;
+    let mut busy: std::collections::VecDeque<InFlight> =
+        std::collections::VecDeque::with_capacity(64);
+    let mut slot: Option<usize> = None;
+    let every = (seq.imu.len() / 100).max(1);
+
+    for (k, rec) in seq.imu.iter().enumerate() {
+        let t = rec.sample.t;
+        loop {
+            let next_cap = order
+                .get(next)
+                .map(|&i| loc.cloud.capture_time(&seq.frames[i]));
+            let ready = busy.front().map(|b| b.ready);
+            let complete_first = match (ready, next_cap) {
+                (Some(r), Some(c)) => r <= c,
+                (Some(_), None) => true,
+                _ => false,
+            };
+            if complete_first && ready.is_some_and(|r| r <= t) {
+                let f = busy.pop_front().expect("checked above");
+                let outcome = loc.apply_correction(&f.correction);
+                out.frames.push(log(&f, outcome.verdict, outcome.state));
+                out.timings.frame_total.add(f.processing_ns);
+                if let Some(i) = slot.take() {
+                    busy.push_back(start(
+                        loc,
+                        seq,
+                        i,
+                        f.ready,
+                        latency,
+                        clock,
+                        &mut out.timings,
+                    ));
+                }
+            } else if next_cap.is_some_and(|c| c <= t) {
+                let i = order[next];
+                next += 1;
+                if params.single_worker && !busy.is_empty() {
+                    if slot.replace(i).is_some() {
+                        out.frames_dropped += 1;
+                    }
+                } else {
+                    let at = loc.cloud.capture_time(&seq.frames[i]);
+                    busy.push_back(start(loc, seq, i, at, latency, clock, &mut out.timings));
+                }
+            } else {
+                break;
+            }
+        }
+        let c0 = clock();
+        let e = loc.on_imu(rec);
+        out.timings.imu_step.add(clock().saturating_sub(c0));
+        if let Some(prev) = out.estimates.last() {
+            let dt = e.t.secs_since(prev.t).max(0.0);
+            match prev.state {
+                TrackingState::Tracking => out.seconds_tracking += dt,
+                TrackingState::Degraded => out.seconds_degraded += dt,
+                TrackingState::Lost => out.seconds_lost += dt,
+            }
+        }
+        out.estimates.push(e);
+        if k % every == 0 || k + 1 == seq.imu.len() {
+            progress(&Progress {
+                imu_done: k + 1,
+                imu_total: seq.imu.len(),
+                frames_done: out.frames.len(),
+                sequence_time_s: t.secs_since(seq.imu[0].sample.t),
+                state: e.state,
+            });
+        }
+    }
+    // Frames still in flight or waiting when the IMU stream ended never reached the output.
+    out.frames_dropped += busy.len() + slot.is_some() as usize + (order.len() - next);
+    out.stats = loc.imu.stats().clone();
+    out
+}
+
+fn start<F: FrameFilter, R: Registrar>(
+    loc: &mut Localizer<F, R>,
+    seq: &Sequence,
+    i: usize,
+    at: MonoTime,
+    latency: i64,
+    clock: &mut dyn FnMut() -> u64,
+    timings: &mut Timings,
+) -> InFlight {
+    let frame = &seq.frames[i];
+    let t_cap = loc.cloud.capture_time(frame);
+    let predicted = loc.imu.estimate_at(t_cap);
+    let c0 = clock();
+    let raw = loc.cloud.prepare(frame);
+    let c1 = clock();
+    let correction = loc.cloud.register(t_cap, raw, &predicted);
+    let c2 = clock();
+    timings.frame_prepare.add(c1.saturating_sub(c0));
+    timings.frame_register.add(c2.saturating_sub(c1));
+    InFlight {
+        index: i,
+        ready: at.max(t_cap) + latency,
+        correction,
+        processing_ns: c2.saturating_sub(c0),
+    }
+}
+
+fn log(f: &InFlight, v: Verdict, state: TrackingState) -> FrameLog {
+    let c = &f.correction;
+    let (verdict, nis) = match v {
+        Verdict::Accepted { nis } => ("accepted".to_string(), Some(nis)),
+        Verdict::AcceptedPartial { nis, .. } => ("partial".to_string(), Some(nis)),
+        Verdict::Reacquired => ("reacquired".to_string(), None),
+        Verdict::Rejected(r) => (
+            format!("rejected:{}", r.key()),
+            match r {
+                crate::types::RejectReason::Innovation { nis, .. } => Some(nis),
+                _ => None,
+            },
+        ),
+    };
+    let r = c.registration.as_ref();
+    FrameLog {
+        index: f.index,
+        t_capture_s: c.t_capture.as_secs_f64(),
+        t_applied_s: f.ready.as_secs_f64(),
+        verdict,
+        state,
+        nis,
+        acquisition: c.acquisition,
+        starts: c.starts,
+        points_raw: c.points_raw,
+        points_filtered: c.points_filtered,
+        iterations: r.map(|r| r.iterations),
+        fitness: r.map(|r| r.fitness),
+        inlier_ratio: r.map(|r| r.inlier_ratio),
+        inlier_rmse: r.map(|r| r.inlier_rmse),
+        degenerate_dims: c.measurement.map(|m| m.degenerate_dims).unwrap_or(0),
+        weakest_direction: c.measurement.map(|m| m.weakest_direction),
+        processing_ms: f.processing_ns as f64 * 1e-6,
+    }
+}

@@ -1,0 +1,357 @@
+//! Error-state Kalman filter core: nominal state, 15-state error covariance, propagation at
+//! IMU rate and pose correction. No history here (see `imu_side`).
+//!
+//! Error state, in this order: rotation `dtheta` (local, `R_true = R * Exp(dtheta)`),
+//! position `dp` (MAP), velocity `dv` (MAP), accelerometer bias, gyro bias, gravity `dg`
+//! (MAP). Gravity is a state because it is derived from the origin pose: an origin rotation
+//! error is a gravity error, and the two start perfectly correlated ([`initial_covariance`]),
+//! so the fixes that correct the rotation also correct gravity. The pose part of
+//! the covariance is converted to the boundary convention (right perturbation of `t_map_imu`,
+//! translation in IMU axes) by [`pose_covariance`].
+//!
+//! IMU model: `accel = R^T (a_map - g_map) + b_a + n_a` (specific force),
+//! `gyro = omega + b_g + n_g`; biases are random walks.
+
+use nalgebra::{Matrix3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3};
+
+use maploc_geom::pose::{hat, right_difference};
+use maploc_geom::{Covariance6, MonoTime, Pose, Vector6};
+
+use crate::params::EskfParams;
+
+/// Error-state dimension.
+pub const N: usize = 18;
+pub type Cov15 = SMatrix<f64, N, N>;
+type Mat6x15 = SMatrix<f64, 6, N>;
+type Mat15x6 = SMatrix<f64, N, 6>;
+
+/// Indices of the error-state blocks.
+pub const ROT: usize = 0;
+pub const POS: usize = 3;
+pub const VEL: usize = 6;
+pub const BA: usize = 9;
+pub const BG: usize = 12;
+pub const GRAV: usize = 15;
+
+/// The nominal state at time `t`.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Nominal {
+    pub t: MonoTime,
+    pub p: Vector3<f64>,
+    pub v: Vector3<f64>,
+    /// MAP_R_IMU.
+    pub q: UnitQuaternion<f64>,
+    pub ba: Vector3<f64>,
+    pub bg: Vector3<f64>,
+    /// Gravity in MAP, m/s^2.
+    pub g: Vector3<f64>,
+}
+
+impl Nominal {
+    pub fn pose(&self) -> Pose {
+        Pose::from_parts(Translation3::from(self.p), self.q)
+    }
+}
+
+/// Nominal state plus error covariance.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Filter {
+    pub x: Nominal,
+    pub p: Cov15,
+}
+
+/// One IMU measurement as the filter uses it.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct ImuInput {
+    pub accel: Vector3<f64>,
+    pub gyro: Vector3<f64>,
+}
+
+/// Noise model, fixed for a run.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Model {
+    g_norm: f64,
+    sa2: f64,
+    sg2: f64,
+    sba2: f64,
+    sbg2: f64,
+}
+
+impl Model {
+    pub fn new(p: &EskfParams, gravity_map: Vector3<f64>) -> Self {
+        Model {
+            g_norm: gravity_map.norm(),
+            sa2: p.accel_noise_density.powi(2),
+            sg2: p.gyro_noise_density.powi(2),
+            sba2: p.accel_bias_random_walk.powi(2),
+            sbg2: p.gyro_bias_random_walk.powi(2),
+        }
+    }
+
+    /// Propagates nominal state and covariance to time `t` with one measurement held constant
+    /// over the interval (a no-op when `t` is not after the state's time). Allocation-free.
+    pub fn propagate_to(&self, f: &mut Filter, m: &ImuInput, t: MonoTime) {
+        let dt = t.secs_since(f.x.t);
+        if dt <= 0.0 {
+            return;
+        }
+        let x = &mut f.x;
+        let r = x.q.to_rotation_matrix().into_inner();
+        let a_b = m.accel - x.ba;
+        let w = m.gyro - x.bg;
+        let a_w = r * a_b + x.g;
+        x.p += x.v * dt + a_w * (0.5 * dt * dt);
+        x.v += a_w * dt;
+        let d_rot = UnitQuaternion::from_scaled_axis(w * dt);
+        x.q *= d_rot;
+        x.q.renormalize_fast();
+
+        let mut fm = Cov15::identity();
+        fm.fixed_view_mut::<3, 3>(ROT, ROT)
+            .copy_from(&d_rot.to_rotation_matrix().into_inner().transpose());
+        fm.fixed_view_mut::<3, 3>(ROT, BG)
+            .copy_from(&(Matrix3::identity() * -dt));
+        fm.fixed_view_mut::<3, 3>(POS, VEL)
+            .copy_from(&(Matrix3::identity() * dt));
+        fm.fixed_view_mut::<3, 3>(VEL, ROT)
+            .copy_from(&(-(r * hat(&a_b)) * dt));
+        fm.fixed_view_mut::<3, 3>(VEL, BA).copy_from(&(-r * dt));
+        fm.fixed_view_mut::<3, 3>(VEL, GRAV)
+            .copy_from(&(Matrix3::identity() * dt));
+        let mut pn = fm * f.p * fm.transpose();
+        for i in 0..3 {
+            pn[(ROT + i, ROT + i)] += self.sg2 * dt;
+            pn[(VEL + i, VEL + i)] += self.sa2 * dt;
+            pn[(BA + i, BA + i)] += self.sba2 * dt;
+            pn[(BG + i, BG + i)] += self.sbg2 * dt;
+        }
+        f.p = (pn + pn.transpose()) * 0.5;
+        f.x.t = t;
+    }
+}
+
+/// Measurement Jacobian of a pose fix (right perturbation, translation in IMU axes).
+fn pose_jacobian(q: &UnitQuaternion<f64>) -> Mat6x15 {
+    let mut h = Mat6x15::zeros();
+    h.fixed_view_mut::<3, 3>(0, ROT)
+        .copy_from(&Matrix3::identity());
+    h.fixed_view_mut::<3, 3>(3, POS)
+        .copy_from(&q.to_rotation_matrix().into_inner().transpose());
+    h
+}
+
+/// Innovation of a pose measurement and its normalized squared size (NIS).
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Innovation {
+    pub z: Vector6,
+    pub s: Matrix6<f64>,
+    pub nis: f64,
+}
+
+/// Innovation `log(T_pred^-1 T_meas)` with covariance `H P H^T + R`.
+pub fn innovation(f: &Filter, meas: &Pose, r: &Covariance6) -> Option<Innovation> {
+    let z = right_difference(&f.x.pose(), meas);
+    let h = pose_jacobian(&f.x.q);
+    let s = h * f.p * h.transpose() + r;
+    let s_inv = s.try_inverse()?;
+    let nis = (z.transpose() * s_inv * z)[(0, 0)];
+    Some(Innovation { z, s, nis })
+}
+
+/// Kalman update with a pose measurement (Joseph form), then error injection.
+pub fn correct(model: &Model, f: &mut Filter, inn: &Innovation, r: &Covariance6) -> bool {
+    let h = pose_jacobian(&f.x.q);
+    let Some(s_inv) = inn.s.try_inverse() else {
+        return false;
+    };
+    let k: Mat15x6 = f.p * h.transpose() * s_inv;
+    let dx = k * inn.z;
+    inject(&mut f.x, &dx);
+    // Gravity keeps its magnitude; only its direction in MAP is uncertain.
+    f.x.g = f.x.g.normalize() * model.g_norm;
+    let ikh = Cov15::identity() - k * h;
+    let pn = ikh * f.p * ikh.transpose() + k * r * k.transpose();
+    f.p = (pn + pn.transpose()) * 0.5;
+    true
+}
+
+fn inject(x: &mut Nominal, dx: &SMatrix<f64, N, 1>) {
+    let dth = Vector3::new(dx[ROT], dx[ROT + 1], dx[ROT + 2]);
+    x.q *= UnitQuaternion::from_scaled_axis(dth);
+    x.q.renormalize_fast();
+    x.p += Vector3::new(dx[POS], dx[POS + 1], dx[POS + 2]);
+    x.v += Vector3::new(dx[VEL], dx[VEL + 1], dx[VEL + 2]);
+    x.ba += Vector3::new(dx[BA], dx[BA + 1], dx[BA + 2]);
+    x.bg += Vector3::new(dx[BG], dx[BG + 1], dx[BG + 2]);
+    x.g += Vector3::new(dx[GRAV], dx[GRAV + 1], dx[GRAV + 2]);
+}
+
+/// Resets the pose to a measurement (re-acquisition): pose covariance := the measurement's,
+/// pose/other cross terms cleared, velocity uncertainty raised to at least `sigma_v`.
+pub fn reset_pose(f: &mut Filter, meas: &Pose, r: &Covariance6, sigma_v: f64) {
+    f.x.p = meas.translation.vector;
+    f.x.q = meas.rotation;
+    let rot = meas.rotation.to_rotation_matrix().into_inner();
+    let mut j = Matrix6::identity();
+    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&rot);
+    let pose_cov = j * r * j.transpose();
+    for a in 0..N {
+        for b in 0..6 {
+            f.p[(a, b)] = 0.0;
+            f.p[(b, a)] = 0.0;
+        }
+    }
+    f.p.fixed_view_mut::<6, 6>(0, 0).copy_from(&pose_cov);
+    for i in 0..3 {
+        let v = &mut f.p[(VEL + i, VEL + i)];
+        *v = v.max(sigma_v * sigma_v);
+    }
+}
+
+/// Pose covariance of a filter in the boundary convention (right perturbation of
+/// `t_map_imu`, rotation then translation in IMU axes).
+pub fn pose_covariance(f: &Filter) -> Covariance6 {
+    let rt = f.x.q.to_rotation_matrix().into_inner().transpose();
+    let mut j = Matrix6::identity();
+    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
+    j * f.p.fixed_view::<6, 6>(0, 0) * j.transpose()
+}
+
+/// Initial covariance from the configured 1-sigmas. `rest_force` is the mean specific force
+/// at rest (IMU axes) and `origin_rot` the origin's MAP_R_IMU that gravity was derived from:
+/// `g = -R f`, so a rotation error `dtheta` of the origin is a gravity error
+/// `dg = R [f]x dtheta` (perfectly correlated), plus accelerometer-bias-sized independent
+/// uncertainty.
+pub fn initial_covariance(
+    p: &EskfParams,
+    rest_force: &Vector3<f64>,
+    origin_rot: &UnitQuaternion<f64>,
+) -> Cov15 {
+    let mut c = Cov15::zeros();
+    for i in 0..3 {
+        c[(ROT + i, ROT + i)] = p.initial_sigma_rotation.powi(2);
+        c[(POS + i, POS + i)] = p.initial_sigma_position.powi(2);
+        c[(VEL + i, VEL + i)] = p.initial_sigma_velocity.powi(2);
+        c[(BA + i, BA + i)] = p.initial_sigma_accel_bias.powi(2);
+        c[(BG + i, BG + i)] = p.initial_sigma_gyro_bias.powi(2);
+    }
+    let j = origin_rot.to_rotation_matrix().into_inner() * hat(rest_force);
+    let prr = c.fixed_view::<3, 3>(ROT, ROT).into_owned();
+    let pgg = j * prr * j.transpose() + Matrix3::identity() * p.initial_sigma_accel_bias.powi(2);
+    c.fixed_view_mut::<3, 3>(GRAV, GRAV).copy_from(&pgg);
+    c.fixed_view_mut::<3, 3>(GRAV, ROT).copy_from(&(j * prr));
+    c.fixed_view_mut::<3, 3>(ROT, GRAV)
+        .copy_from(&(prr * j.transpose()));
+    c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn filter_at_rest() -> (Model, Filter) {
+        let params = EskfParams::default();
+        let model = Model::new(&params, Vector3::new(0.0, 0.0, -9.81));
+        let f = Filter {
+            x: Nominal {
+                t: MonoTime::ZERO,
+                p: Vector3::zeros(),
+                v: Vector3::zeros(),
+                q: UnitQuaternion::identity(),
+                ba: Vector3::zeros(),
+                bg: Vector3::zeros(),
+                g: Vector3::new(0.0, 0.0, -9.81),
+            },
+            p: initial_covariance(
+                &params,
+                &Vector3::new(0.0, 0.0, 9.81),
+                &UnitQuaternion::identity(),
+            ),
+        };
+        (model, f)
+    }
+
+    #[test]
+    fn level_rig_at_rest_stays_put_and_grows_uncertain() {
+        let (model, mut f) = filter_at_rest();
+        let m = ImuInput {
+            accel: Vector3::new(0.0, 0.0, 9.81),
+            gyro: Vector3::zeros(),
+        };
+        let p0 = f.p[(POS, POS)];
+        for k in 1..=250 {
+            model.propagate_to(&mut f, &m, MonoTime::from_millis_f64(4.0 * k as f64));
+        }
+        assert!(f.x.p.norm() < 1e-9 && f.x.v.norm() < 1e-9);
+        assert!(f.p[(POS, POS)] > p0);
+        assert_eq!(f.x.t, MonoTime::from_nanos(1_000_000_000));
+    }
+
+    #[test]
+    fn constant_acceleration_integrates_exactly() {
+        // 1 m/s^2 along x for 1 s: x = 0.5 m, v = 1 m/s.
+        let (model, mut f) = filter_at_rest();
+        let m = ImuInput {
+            accel: Vector3::new(1.0, 0.0, 9.81),
+            gyro: Vector3::zeros(),
+        };
+        for k in 1..=100 {
+            model.propagate_to(&mut f, &m, MonoTime::from_millis_f64(10.0 * k as f64));
+        }
+        assert!((f.x.p.x - 0.5).abs() < 1e-9, "{}", f.x.p.x);
+        assert!((f.x.v.x - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn tilted_map_gravity_is_removed() {
+        // MAP rotated 30 deg about x: gravity has a y component; a rig at rest aligned with
+        // MAP reads the rotated specific force and must not move.
+        let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.5);
+        let g = tilt.inverse() * Vector3::new(0.0, 0.0, -9.81);
+        let params = EskfParams::default();
+        let model = Model::new(&params, g);
+        let (_, mut f) = filter_at_rest();
+        f.x.g = g;
+        let m = ImuInput {
+            accel: -g,
+            gyro: Vector3::zeros(),
+        };
+        for k in 1..=500 {
+            model.propagate_to(&mut f, &m, MonoTime::from_millis_f64(4.0 * k as f64));
+        }
+        assert!(f.x.p.norm() < 1e-9);
+    }
+
+    #[test]
+    fn exact_measurement_with_tiny_noise_pulls_state_onto_it() {
+        let (_, mut f) = filter_at_rest();
+        let meas = maploc_geom::pose::exp(&Vector6::new(0.02, -0.01, 0.03, 0.05, -0.04, 0.02));
+        let r = Covariance6::identity() * 1e-10;
+        let inn = innovation(&f, &meas, &r).unwrap();
+        let model = Model::new(&EskfParams::default(), Vector3::new(0.0, 0.0, -9.81));
+        assert!(correct(&model, &mut f, &inn, &r));
+        let (dt, dr) = maploc_geom::pose::pose_distance(&f.x.pose(), &meas);
+        assert!(dt < 1e-4 && dr < 1e-3, "{dt} {dr}");
+        assert!(f.p[(POS, POS)] < 1e-8);
+    }
+
+    #[test]
+    fn nis_of_a_one_sigma_offset_is_about_one() {
+        let (_, f) = filter_at_rest();
+        let sigma = (f.p[(POS, POS)] + 1e-4).sqrt();
+        let meas = Pose::translation(sigma, 0.0, 0.0);
+        let r = Covariance6::identity() * 1e-4;
+        let inn = innovation(&f, &meas, &r).unwrap();
+        assert!((inn.nis - 1.0).abs() < 1e-6, "{}", inn.nis);
+    }
+
+    #[test]
+    fn pose_covariance_expresses_translation_in_imu_axes() {
+        let (_, mut f) = filter_at_rest();
+        f.x.q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        f.p = Cov15::zeros();
+        f.p[(POS, POS)] = 4.0; // MAP x variance: IMU y after a 90 deg yaw
+        let c = pose_covariance(&f);
+        assert!((c[(4, 4)] - 4.0).abs() < 1e-12 && c[(3, 3)].abs() < 1e-12);
+    }
+}

@@ -1,0 +1,109 @@
+//! From registration diagnostics to a pose measurement with an honest covariance.
+//!
+//! The registration's information matrix `J^T J / s^2` (right perturbation, rotation then
+//! translation) is eigen-decomposed after scaling rotation by a lever arm so both blocks are
+//! in m^-2. Directions whose eigenvalue is below `degeneracy_ratio * max` are degenerate: they
+//! get a huge variance so the fix does not act along them (and the state reports DEGRADED).
+//! The others get `inflation / eigenvalue`, and a floor is added to every direction.
+
+use nalgebra::{Matrix6, SymmetricEigen};
+
+use maploc_geom::Covariance6;
+
+use crate::params::MeasurementParams;
+use crate::registrar::Registration;
+use crate::types::Measurement;
+
+pub fn measurement(r: &Registration, p: &MeasurementParams) -> Measurement {
+    let lever = p.degeneracy_lever_m.max(1e-3);
+    // D maps scaled coordinates (rotation * lever, translation) back: x = D y.
+    let mut d = Matrix6::identity();
+    for i in 0..3 {
+        d[(i, i)] = 1.0 / lever;
+    }
+    let info_scaled = d * r.information * d;
+    let usable = info_scaled.iter().all(|v| v.is_finite()) && info_scaled.norm() > 0.0;
+    let mut cov = Covariance6::zeros();
+    let mut degenerate = 0u8;
+    let mut weakest = [0.0; 6];
+    if usable {
+        let eig = SymmetricEigen::new((info_scaled + info_scaled.transpose()) * 0.5);
+        let max = eig.eigenvalues.max().max(1e-300);
+        let (mut imin, mut vmin) = (0, f64::INFINITY);
+        for i in 0..6 {
+            let l = eig.eigenvalues[i];
+            let v = eig.eigenvectors.column(i);
+            if l < vmin {
+                vmin = l;
+                imin = i;
+            }
+            // Covariance in scaled coords is sum v v^T / l; back to original: D v v^T D.
+            let var = if l < p.degeneracy_ratio * max || l <= 0.0 {
+                degenerate += 1;
+                p.degenerate_variance
+            } else {
+                p.covariance_inflation / l
+            };
+            let dv = d * v;
+            cov += dv * dv.transpose() * var;
+        }
+        let w = d * eig.eigenvectors.column(imin);
+        let w = w / w.norm().max(1e-300);
+        weakest.copy_from_slice(w.as_slice());
+    } else {
+        cov = r.covariance * p.covariance_inflation;
+    }
+    for i in 0..3 {
+        cov[(i, i)] += p.floor_sigma_rotation.powi(2);
+        cov[(i + 3, i + 3)] += p.floor_sigma_translation.powi(2);
+    }
+    Measurement {
+        t_map_imu: r.transform,
+        covariance: (cov + cov.transpose()) * 0.5,
+        degenerate_dims: degenerate,
+        weakest_direction: weakest,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use maploc_geom::Pose;
+
+    fn reg(info: Matrix6<f64>) -> Registration {
+        Registration {
+            transform: Pose::identity(),
+            iterations: 5,
+            converged: true,
+            fitness: 1e-4,
+            correspondences: 1000,
+            inlier_ratio: 0.9,
+            inlier_rmse: 0.01,
+            information: info,
+            covariance: Matrix6::zeros(),
+        }
+    }
+
+    #[test]
+    fn well_conditioned_information_gives_inflated_inverse_plus_floor() {
+        let p = MeasurementParams::default();
+        let m = measurement(&reg(Matrix6::identity() * 1e6), &p);
+        assert_eq!(m.degenerate_dims, 0);
+        let want_t = p.covariance_inflation / 1e6 + p.floor_sigma_translation.powi(2);
+        assert!((m.covariance[(4, 4)] - want_t).abs() < 1e-12);
+        let want_r = p.covariance_inflation / 1e6 + p.floor_sigma_rotation.powi(2);
+        assert!((m.covariance[(0, 0)] - want_r).abs() < 1e-12);
+    }
+
+    #[test]
+    fn corridor_axis_is_degenerate_and_reported_as_weakest() {
+        let p = MeasurementParams::default();
+        let mut info = Matrix6::identity() * 1e6;
+        info[(3, 3)] = 1.0; // translation along IMU x barely constrained
+        let m = measurement(&reg(info), &p);
+        assert_eq!(m.degenerate_dims, 1);
+        assert!(m.weakest_direction[3].abs() > 0.999);
+        assert!(m.covariance[(3, 3)] >= p.degenerate_variance);
+        assert!(m.covariance[(4, 4)] < 1e-3);
+    }
+}

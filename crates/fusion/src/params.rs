@@ -1,0 +1,348 @@
+//! Localizer parameters (the `[localizer]` config section embeds [`LocalizerParams`]).
+//!
+//! Units: metres, radians, seconds unless a field name says otherwise. Every struct has a
+//! `Default` that is the recommended setting and rejects unknown keys.
+
+use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use maploc_geom::Pose;
+
+/// Which estimator runs on the IMU side.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The thesis' dead reckoning with its defects fixed (the baseline).
+    Thesis,
+    /// Error-state Kalman filter with delayed-fix handling (the product).
+    #[default]
+    Eskf,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "thesis" => Ok(Mode::Thesis),
+            "eskf" => Ok(Mode::Eskf),
+            other => Err(format!(
+                "unknown mode '{other}': expected 'thesis' or 'eskf'"
+            )),
+        }
+    }
+}
+
+/// The camera-to-IMU extrinsic `t_imu_cam` (maps CAM points into IMU coordinates).
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Extrinsic {
+    /// Rotation matrix, row by row (IMU_R_CAM).
+    pub rotation: [[f64; 3]; 3],
+    /// Position of the camera's optical centre in IMU coordinates, metres.
+    pub translation: [f64; 3],
+}
+
+impl Default for Extrinsic {
+    /// design.md: optical (x right, y down, z forward) -> body (x forward, y left, z up), and the
+    /// thesis text's 6 cm offset.
+    fn default() -> Self {
+        Extrinsic {
+            rotation: [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]],
+            translation: [-0.06, 0.0, 0.0],
+        }
+    }
+}
+
+impl Extrinsic {
+    /// The extrinsic as a pose; `Err` names the problem when the matrix is not a rotation.
+    pub fn pose(&self) -> Result<Pose, String> {
+        let r = &self.rotation;
+        let m = Matrix3::new(
+            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+        );
+        let orth = (m.transpose() * m - Matrix3::identity()).norm();
+        if orth > 1e-6 || (m.determinant() - 1.0).abs() > 1e-6 {
+            return Err(format!(
+                "t_imu_cam rotation {r:?} is not a proper rotation (|R^T R - I| = {orth:.2e}, det = {:.6})",
+                m.determinant()
+            ));
+        }
+        let rot = Rotation3::from_matrix_unchecked(m);
+        Ok(Pose::from_parts(
+            Translation3::from(Vector3::from(self.translation)),
+            UnitQuaternion::from_rotation_matrix(&rot),
+        ))
+    }
+
+    /// From a pose (used by tests and the simulator glue).
+    pub fn from_pose(p: &Pose) -> Self {
+        let m = p.rotation.to_rotation_matrix().into_inner();
+        Extrinsic {
+            rotation: [
+                [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+                [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+                [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+            ],
+            translation: p.translation.vector.into(),
+        }
+    }
+}
+
+/// Rig geometry and timing the cloud side needs.
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigParams {
+    pub t_imu_cam: Extrinsic,
+    /// Added to a frame's stamp to get its capture time on the IMU clock, seconds
+    /// (the camera's latency relative to the IMU; negative when frames are stamped late).
+    pub camera_time_offset_s: f64,
+}
+
+impl Default for RigParams {
+    fn default() -> Self {
+        RigParams {
+            t_imu_cam: Extrinsic::default(),
+            camera_time_offset_s: 0.0,
+        }
+    }
+}
+
+/// ESKF noise model and initial uncertainty.
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EskfParams {
+    /// Accelerometer white noise density, m/s^2/sqrt(Hz).
+    pub accel_noise_density: f64,
+    /// Gyroscope white noise density, rad/s/sqrt(Hz).
+    pub gyro_noise_density: f64,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    pub accel_bias_random_walk: f64,
+    /// Gyroscope bias random walk, rad/s^2/sqrt(Hz).
+    pub gyro_bias_random_walk: f64,
+    /// Initial 1-sigma of the origin pose: rotation (rad) and position (m).
+    pub initial_sigma_rotation: f64,
+    pub initial_sigma_position: f64,
+    /// Initial 1-sigma velocity (m/s) and biases (m/s^2, rad/s).
+    pub initial_sigma_velocity: f64,
+    pub initial_sigma_accel_bias: f64,
+    pub initial_sigma_gyro_bias: f64,
+    /// Gravity magnitude used when gravity comes from the rest recording, m/s^2.
+    pub gravity_magnitude: f64,
+    /// Gravity vector in MAP (m/s^2, pointing down). When unset it is derived from the origin
+    /// pose and the accelerometer at rest (MAP is never assumed level).
+    pub gravity_map: Option<[f64; 3]>,
+    /// Correct delayed fixes at their capture time and re-propagate (true), or apply them as if
+    /// they were current (false; only for comparison, it is measurably worse).
+    pub delay_compensation: bool,
+    /// IMU samples of history kept for delayed fixes (fixed capacity: at 250 Hz, 512 = 2 s).
+    pub history_len: usize,
+}
+
+impl Default for EskfParams {
+    fn default() -> Self {
+        EskfParams {
+            accel_noise_density: 2.0e-3,
+            gyro_noise_density: 2.0e-4,
+            accel_bias_random_walk: 1.0e-4,
+            gyro_bias_random_walk: 1.0e-5,
+            initial_sigma_rotation: 5f64.to_radians(),
+            initial_sigma_position: 0.10,
+            initial_sigma_velocity: 0.05,
+            initial_sigma_accel_bias: 0.05,
+            initial_sigma_gyro_bias: 2.0e-3,
+            gravity_magnitude: 9.80665,
+            gravity_map: None,
+            delay_compensation: true,
+            history_len: 512,
+        }
+    }
+}
+
+/// Thesis-mode settings (thesis-digest §4.2).
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ThesisParams {
+    /// Moving-average window over accelerations (the thesis' `-f`, default 20, max 50).
+    pub filter_size: usize,
+    /// Per-axis six-position offsets in IMU axes, m/s^2 (the thesis measured -0.12, -0.18,
+    /// -0.15 but never applied them; here they are applied when given).
+    pub six_position_offsets: Option<[f64; 3]>,
+}
+
+impl Default for ThesisParams {
+    fn default() -> Self {
+        ThesisParams {
+            filter_size: 20,
+            six_position_offsets: None,
+        }
+    }
+}
+
+/// Maximum moving-average window (the thesis' limit).
+pub const MAX_FILTER_SIZE: usize = 50;
+
+/// How registration diagnostics become a measurement covariance.
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MeasurementParams {
+    /// Multiplies the registration covariance (raw (J^T J)^-1 * s^2 is far too confident:
+    /// residuals are correlated and the map itself is noisy).
+    pub covariance_inflation: f64,
+    /// Floor 1-sigma added to every fix: rotation (rad) and translation (m).
+    pub floor_sigma_rotation: f64,
+    pub floor_sigma_translation: f64,
+    /// A direction is degenerate when its information eigenvalue is below this fraction of the
+    /// largest one (after scaling rotation by `degeneracy_lever_m`).
+    pub degeneracy_ratio: f64,
+    /// Lever arm, metres, that makes rotation and translation information comparable.
+    pub degeneracy_lever_m: f64,
+    /// Variance given to degenerate directions so the fix does not act along them.
+    pub degenerate_variance: f64,
+}
+
+impl Default for MeasurementParams {
+    fn default() -> Self {
+        MeasurementParams {
+            covariance_inflation: 20.0,
+            floor_sigma_rotation: 0.15f64.to_radians(),
+            floor_sigma_translation: 0.003,
+            degeneracy_ratio: 0.01,
+            degeneracy_lever_m: 1.0,
+            degenerate_variance: 1.0e4,
+        }
+    }
+}
+
+/// Gates a fix must pass, and the state-machine thresholds.
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GateParams {
+    /// Minimum filtered points in the frame.
+    pub min_points: usize,
+    /// Minimum correspondences and fraction of source points that found a map point.
+    pub min_correspondences: usize,
+    pub min_inlier_ratio: f64,
+    /// Maximum inlier RMSE, metres.
+    pub max_inlier_rmse: f64,
+    /// Chi-square probability of the innovation gate: 0.95, 0.99 or 0.999.
+    pub innovation_probability: f64,
+    /// Consecutive rejected fixes after which the state is LOST.
+    pub lost_after_rejections: u32,
+    /// Seconds without an accepted fix after which the state is DEGRADED / LOST.
+    pub degraded_after_s: f64,
+    pub lost_after_s: f64,
+    /// Position 1-sigma (m) above which the state is LOST whatever else holds.
+    pub lost_sigma_position: f64,
+}
+
+impl Default for GateParams {
+    fn default() -> Self {
+        GateParams {
+            min_points: 100,
+            min_correspondences: 100,
+            min_inlier_ratio: 0.5,
+            max_inlier_rmse: 0.05,
+            innovation_probability: 0.999,
+            lost_after_rejections: 5,
+            degraded_after_s: 0.3,
+            lost_after_s: 1.0,
+            lost_sigma_position: 0.5,
+        }
+    }
+}
+
+/// Multi-start re-acquisition (LOST, or at start under a large initial covariance).
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReacquireParams {
+    pub enabled: bool,
+    /// Acquire instead of track while the predicted position / rotation 1-sigma exceeds these.
+    pub trigger_sigma_position: f64,
+    pub trigger_sigma_rotation: f64,
+    /// Yaw offsets (about gravity) tried: +-steps * step, radians.
+    pub yaw_step: f64,
+    pub yaw_steps: u32,
+    /// Translation offsets tried in the plane normal to gravity: +-steps * step, metres.
+    pub translation_step: f64,
+    pub translation_steps: u32,
+    /// Source points used by the coarse stage, and how many coarse winners are refined.
+    pub coarse_points: usize,
+    pub refine_best: usize,
+    /// Stricter gates for an acquired fix.
+    pub min_inlier_ratio: f64,
+    pub max_inlier_rmse: f64,
+}
+
+impl Default for ReacquireParams {
+    fn default() -> Self {
+        ReacquireParams {
+            enabled: true,
+            trigger_sigma_position: 0.2,
+            trigger_sigma_rotation: 10f64.to_radians(),
+            yaw_step: 25f64.to_radians(),
+            yaw_steps: 2,
+            translation_step: 0.3,
+            translation_steps: 2,
+            coarse_points: 400,
+            refine_best: 3,
+            min_inlier_ratio: 0.75,
+            max_inlier_rmse: 0.03,
+        }
+    }
+}
+
+/// Everything the localizer needs besides the map and the registration engine.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocalizerParams {
+    pub mode: Mode,
+    pub rig: RigParams,
+    pub eskf: EskfParams,
+    pub thesis: ThesisParams,
+    pub measurement: MeasurementParams,
+    pub gate: GateParams,
+    pub reacquire: ReacquireParams,
+}
+
+impl LocalizerParams {
+    /// Checks ranges; the message names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.rig.t_imu_cam.pose()?;
+        let t = &self.thesis;
+        if t.filter_size == 0 || t.filter_size > MAX_FILTER_SIZE {
+            return Err(format!(
+                "localizer.thesis.filter_size = {} must be in 1..={MAX_FILTER_SIZE}",
+                t.filter_size
+            ));
+        }
+        let e = &self.eskf;
+        for (name, v) in [
+            ("accel_noise_density", e.accel_noise_density),
+            ("gyro_noise_density", e.gyro_noise_density),
+            ("accel_bias_random_walk", e.accel_bias_random_walk),
+            ("gyro_bias_random_walk", e.gyro_bias_random_walk),
+            ("initial_sigma_rotation", e.initial_sigma_rotation),
+            ("initial_sigma_position", e.initial_sigma_position),
+            ("initial_sigma_velocity", e.initial_sigma_velocity),
+            ("initial_sigma_accel_bias", e.initial_sigma_accel_bias),
+            ("initial_sigma_gyro_bias", e.initial_sigma_gyro_bias),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("localizer.eskf.{name} = {v} must be positive"));
+            }
+        }
+        if e.history_len < 8 {
+            return Err(format!(
+                "localizer.eskf.history_len = {} must be at least 8",
+                e.history_len
+            ));
+        }
+        if crate::gate::chi2_quantile(6, self.gate.innovation_probability).is_none() {
+            return Err(format!(
+                "localizer.gate.innovation_probability = {} must be 0.95, 0.99 or 0.999",
+                self.gate.innovation_probability
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,251 @@
+//! The localizer against test doubles: exact IMU synthesis of an analytic flight over a tilted
+//! MAP and a registrar that returns the true pose with noise inside its basin. These check the
+//! estimator logic (delays, gates, LOST, re-acquisition, degeneracy) independently of ICP.
+
+mod common;
+
+use common::*;
+use maploc_fusion::driver::{self, DriverParams, RunResult};
+use maploc_fusion::{Init, Localizer, LocalizerParams, Mode, TrackingState};
+use maploc_geom::pose::{exp, right_difference};
+use maploc_geom::{Pose, Sequence, Vector6};
+
+fn params(mode: Mode) -> LocalizerParams {
+    // Noise densities 2x off the simulated ones (Noise::default).
+    let mut p = LocalizerParams {
+        mode,
+        ..Default::default()
+    };
+    p.eskf.accel_noise_density = 4.0e-3;
+    p.eskf.gyro_noise_density = 1.0e-4;
+    p
+}
+
+fn run(p: &LocalizerParams, seq: &Sequence, icp: FakeIcp, latency_s: f64) -> RunResult {
+    let init = Init {
+        origin: seq.origin,
+        rest: &seq.calibration,
+        fallback_rest: &[],
+    };
+    let mut loc = Localizer::new(p, &init, PassThrough, icp).expect("valid setup");
+    driver::run(
+        &mut loc,
+        seq,
+        &DriverParams {
+            latency_s,
+            single_worker: false,
+        },
+        &mut || 0,
+        &mut |_| {},
+    )
+}
+
+/// Position RMSE (m) and rotation RMSE (rad) of estimates with t >= from_s.
+fn errors(r: &RunResult, f: &Flight, from_s: f64) -> (f64, f64) {
+    let (mut se, mut sr, mut n) = (0.0, 0.0, 0);
+    for e in r.estimates.iter().filter(|e| e.t.as_secs_f64() >= from_s) {
+        let truth = f.truth(e.t.as_secs_f64());
+        se += (e.t_map_imu.translation.vector - truth.translation.vector).norm_squared();
+        sr += e.t_map_imu.rotation.angle_to(&truth.rotation).powi(2);
+        n += 1;
+    }
+    ((se / n as f64).sqrt(), (sr / n as f64).sqrt())
+}
+
+fn perturbed_origin(seq: &mut Sequence, d: Vector6) {
+    seq.origin *= exp(&d);
+}
+
+fn small_perturbation() -> Vector6 {
+    // 5 cm / 3 deg.
+    let r = 3f64.to_radians() / 3f64.sqrt();
+    let t = 0.05 / 3f64.sqrt();
+    Vector6::new(r, -r, r, t, t, -t)
+}
+
+#[test]
+fn eskf_tracks_figure_eight_on_tilted_map_with_honest_covariance() {
+    let f = Flight::figure_eight();
+    let mut seq = sequence(&f, 8.0, 250.0, 30.0, &Noise::default(), 1);
+    perturbed_origin(&mut seq, small_perturbation());
+    let r = run(&params(Mode::Eskf), &seq, FakeIcp::new(f, 2), 0.0);
+    let (ate, rot) = errors(&r, &f, 0.0);
+    assert!(ate < 0.02, "ATE {ate}");
+    assert!(rot < 1f64.to_radians(), "rotation RMSE {rot}");
+    assert_eq!(r.lost_samples(), 0);
+    assert!(r.frames_rejected() <= 2, "rejected {}", r.frames_rejected());
+    assert_eq!(r.frames_dropped, 0);
+    // Position NEES after convergence: mean of chi2(3) should be ~3; accept the 95 % band of
+    // the mean over effectively independent samples (one per frame interval).
+    let mut nees = Vec::new();
+    for e in r
+        .estimates
+        .iter()
+        .filter(|e| e.t.as_secs_f64() > 1.0)
+        .step_by(8)
+    {
+        let truth = f.truth(e.t.as_secs_f64());
+        let err = e.t_map_imu.translation.vector - truth.translation.vector;
+        let c = e.position_covariance_map();
+        nees.push((err.transpose() * c.try_inverse().unwrap() * err)[(0, 0)]);
+    }
+    let mean = nees.iter().sum::<f64>() / nees.len() as f64;
+    // chi2(3 N)/N band for N ~ 200 independent-ish draws: [2.5, 3.5]; correlated samples widen
+    // it, so the band is kept at [1, 6]: an over-confident filter lands far above.
+    assert!((1.0..6.0).contains(&mean), "mean position NEES {mean}");
+}
+
+#[test]
+fn thesis_mode_runs_beside_it_and_is_worse() {
+    let f = Flight::figure_eight();
+    let mut seq = sequence(&f, 8.0, 250.0, 30.0, &Noise::default(), 3);
+    perturbed_origin(&mut seq, small_perturbation());
+    let eskf = run(&params(Mode::Eskf), &seq, FakeIcp::new(f, 4), 0.0);
+    let thesis = run(&params(Mode::Thesis), &seq, FakeIcp::new(f, 4), 0.0);
+    let (a_e, _) = errors(&eskf, &f, 0.0);
+    let (a_t, _) = errors(&thesis, &f, 0.0);
+    assert!(a_t.is_finite() && a_t > a_e, "thesis {a_t} vs eskf {a_e}");
+    // Thesis mode accepts every converged fix.
+    assert_eq!(thesis.frames_rejected(), 0);
+}
+
+#[test]
+fn delayed_fixes_are_compensated_and_applying_them_as_current_is_worse() {
+    let f = Flight::figure_eight();
+    let seq = sequence(&f, 6.0, 250.0, 30.0, &Noise::default(), 5);
+    let p = params(Mode::Eskf);
+    let (a0, _) = errors(&run(&p, &seq, FakeIcp::new(f, 6), 0.0), &f, 0.5);
+    for lat in [0.1, 0.3] {
+        let r = run(&p, &seq, FakeIcp::new(f, 6), lat);
+        let (a, _) = errors(&r, &f, 0.5);
+        assert!(a <= a0 * 1.1 + 1e-3, "latency {lat}: {a} vs {a0}");
+        assert_eq!(r.lost_samples(), 0);
+    }
+    let mut naive = p;
+    naive.eskf.delay_compensation = false;
+    let r = run(&naive, &seq, FakeIcp::new(f, 6), 0.1);
+    let (a, _) = errors(&r, &f, 0.5);
+    assert!(a > 1.5 * a0, "as-if-current {a} vs compensated {a0}");
+}
+
+#[test]
+fn kidnap_goes_lost_then_reacquires_within_a_second() {
+    let jump = Pose::from_parts(
+        nalgebra::Translation3::new(0.4, -0.35, 0.0),
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(-common::gravity_map()),
+            0.55,
+        ),
+    );
+    let jump_at = 3.0;
+    let f = Flight {
+        jump: Some((jump_at, {
+            // Teleport about the rig's position at jump time: world-frame offset.
+            let p = Flight::figure_eight().smooth(jump_at).translation.vector;
+            nalgebra::Translation3::from(p) * jump * nalgebra::Translation3::from(-p)
+        })),
+        ..Flight::figure_eight()
+    };
+    let seq = sequence(&f, 6.0, 250.0, 30.0, &Noise::default(), 7);
+    let r = run(&params(Mode::Eskf), &seq, FakeIcp::new(f, 8), 0.0);
+    let after: Vec<_> = r
+        .estimates
+        .iter()
+        .filter(|e| e.t.as_secs_f64() >= jump_at)
+        .collect();
+    let lost_at = after
+        .iter()
+        .find(|e| e.state == TrackingState::Lost)
+        .expect("goes LOST")
+        .t;
+    let back = after
+        .iter()
+        .find(|e| e.t > lost_at && e.state == TrackingState::Tracking)
+        .expect("TRACKING again")
+        .t;
+    assert!(
+        back.as_secs_f64() - jump_at < 1.0,
+        "back at {}",
+        back.as_secs_f64()
+    );
+    assert!(r.stats.reacquired >= 1);
+    let (ate, _) = errors(&r, &f, back.as_secs_f64() + 1.0);
+    assert!(ate < 0.02, "after re-acquisition {ate}");
+}
+
+#[test]
+fn wrong_origin_of_30_cm_20_deg_converges_within_a_second() {
+    let f = Flight::figure_eight();
+    let mut seq = sequence(&f, 4.0, 250.0, 30.0, &Noise::default(), 9);
+    let r = 20f64.to_radians() / 3f64.sqrt();
+    let t = 0.3 / 3f64.sqrt();
+    perturbed_origin(&mut seq, Vector6::new(r, r, -r, t, -t, t));
+    // Start under a large initial covariance: acquisition (multi-start) from the first frame.
+    let mut p = params(Mode::Eskf);
+    p.eskf.initial_sigma_position = 0.3;
+    p.eskf.initial_sigma_rotation = 20f64.to_radians();
+    let res = run(&p, &seq, FakeIcp::new(f, 10), 0.0);
+    let (ate, rot) = errors(&res, &f, 1.0);
+    assert!(ate < 0.02 && rot < 1f64.to_radians(), "{ate} {rot}");
+}
+
+#[test]
+fn corridor_reports_the_weak_direction_and_stays_within_three_sigma() {
+    let f = Flight::figure_eight();
+    let seq = sequence(&f, 4.0, 250.0, 30.0, &Noise::default(), 11);
+    let mut icp = FakeIcp::new(f, 12);
+    icp.x_information_scale = 1e-9;
+    let r = run(&params(Mode::Eskf), &seq, icp, 0.0);
+    let partial = r.frames.iter().filter(|l| l.verdict == "partial").count();
+    assert!(
+        partial > r.frames.len() / 2,
+        "{partial} of {}",
+        r.frames.len()
+    );
+    for l in r.frames.iter().filter(|l| l.verdict == "partial") {
+        let w = l.weakest_direction.unwrap();
+        assert!(w[3].abs() > 0.99, "weakest {w:?}");
+    }
+    let tail: Vec<_> = r
+        .estimates
+        .iter()
+        .filter(|e| e.t.as_secs_f64() > 0.5)
+        .collect();
+    assert!(tail.iter().all(|e| e.state != TrackingState::Tracking));
+    let mut outside = 0;
+    for e in &tail {
+        let truth = f.truth(e.t.as_secs_f64());
+        let d = right_difference(&e.t_map_imu, &truth);
+        if d[3].abs() > 3.0 * e.covariance[(3, 3)].sqrt() {
+            outside += 1;
+        }
+    }
+    assert!(
+        outside * 100 <= tail.len(),
+        "{outside} of {} outside 3 sigma",
+        tail.len()
+    );
+}
+
+#[test]
+fn camera_time_offset_configured_matches_and_wrong_is_worse() {
+    let f = Flight::figure_eight();
+    let late = 0.02;
+    let seq = sequence_with_offset(&f, 5.0, 250.0, 30.0, &Noise::default(), 13, late);
+    let mut right = params(Mode::Eskf);
+    right.rig.camera_time_offset_s = late;
+    let (a_right, _) = errors(&run(&right, &seq, FakeIcp::new(f, 14), 0.0), &f, 0.5);
+    let (a_wrong, _) = errors(
+        &run(&params(Mode::Eskf), &seq, FakeIcp::new(f, 14), 0.0),
+        &f,
+        0.5,
+    );
+    let base = sequence(&f, 5.0, 250.0, 30.0, &Noise::default(), 13);
+    let (a_base, _) = errors(
+        &run(&params(Mode::Eskf), &base, FakeIcp::new(f, 14), 0.0),
+        &f,
+        0.5,
+    );
+    assert!(a_right <= a_base * 1.1 + 1e-3, "{a_right} vs {a_base}");
+    assert!(a_wrong > 1.5 * a_right, "{a_wrong} vs {a_right}");
+}
