@@ -2,3 +2,7 @@
 //! sequence layout, TUM trajectories.
 
 pub mod pcd;
+pub mod broad_csv;
+pub mod imu_text;
+pub mod sequence;
+pub mod tum;
