@@ -30,3 +30,4 @@ pub use registrar::{Effort, FrameFilter, Registrar, Registration};
 pub use types::{
     Correction, FixOutcome, Measurement, PoseEstimate, RejectReason, TrackingState, Verdict,
 };
+pub mod engine;
