@@ -1,0 +1,200 @@
+//! `[camera]`: the depth camera — pinhole intrinsics, image size, depth scale and valid range,
+//! its time offset against the IMU, and the extrinsic `t_imu_cam`.
+
+use anyhow::bail;
+use maploc_cloud::projection::DepthRange;
+use maploc_geom::{Intrinsics, Pose};
+use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// Depth image width, pixels.
+    pub width: u32,
+    /// Depth image height, pixels.
+    pub height: u32,
+    /// Metres per raw depth unit (0.001 = millimetres; TUM files use 0.0002).
+    pub depth_scale_m: f32,
+    /// Valid depth; anything outside becomes NaN.
+    #[serde(default)]
+    pub depth_range: DepthRange,
+    /// Seconds added to each depth frame's host timestamp to get its capture time on the IMU's
+    /// clock (negative: the frame was taken before it was stamped).
+    pub time_offset: f64,
+    /// The camera's mounting: maps CAM (optical) points into IMU coordinates.
+    #[serde(default)]
+    pub t_imu_cam: Extrinsic,
+}
+
+impl Default for CameraConfig {
+    /// An Xtion PRO LIVE at 640x480, intrinsics from its field of view (1.0145 x 0.7898 rad).
+    fn default() -> Self {
+        let k = Intrinsics::xtion_vga();
+        CameraConfig {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            width: 640,
+            height: 480,
+            depth_scale_m: 0.001,
+            depth_range: DepthRange::default(),
+            time_offset: 0.0,
+            t_imu_cam: Extrinsic::default(),
+        }
+    }
+}
+
+/// A rigid transform as a rotation matrix (rows) and a translation in metres.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Extrinsic {
+    /// Rotation matrix, row-major; must be orthonormal with determinant +1.
+    pub rotation: [[f64; 3]; 3],
+    /// Translation, metres.
+    pub translation_m: [f64; 3],
+}
+
+impl Default for Extrinsic {
+    /// design.md: CAM z (forward) -> IMU x, CAM x (right) -> IMU -y, CAM y (down) -> IMU -z;
+    /// camera 6 cm behind the IMU origin (the thesis text; its code used 0 — verify on the rig).
+    fn default() -> Self {
+        Extrinsic {
+            rotation: [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]],
+            translation_m: [-0.06, 0.0, 0.0],
+        }
+    }
+}
+
+impl Extrinsic {
+    /// The rotation matrix, checked to be a proper rotation within 1e-6.
+    fn matrix(&self) -> Matrix3<f64> {
+        let r = &self.rotation;
+        Matrix3::new(
+            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+        )
+    }
+
+    fn validate(&self, key: &str) -> anyhow::Result<()> {
+        let m = self.matrix();
+        let orthonormal = (m.transpose() * m - Matrix3::identity()).abs().max() < 1e-6;
+        if !orthonormal || (m.determinant() - 1.0).abs() > 1e-6 {
+            bail!(
+                "{key}.rotation is not a rotation matrix (orthonormal rows, determinant +1): {m}"
+            );
+        }
+        if !self.translation_m.iter().all(|v| v.is_finite()) {
+            bail!("{key}.translation_m must be finite metres");
+        }
+        Ok(())
+    }
+
+    /// As a pose (`T_parent_child`).
+    #[allow(dead_code)] // API for the run/replay wiring; exercised by the tests below.
+    pub fn pose(&self) -> Pose {
+        let rotation =
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.matrix()));
+        Pose::from_parts(
+            Translation3::from(Vector3::from(self.translation_m)),
+            rotation,
+        )
+    }
+}
+
+impl CameraConfig {
+    #[allow(dead_code)] // API for the run/replay wiring.
+    pub fn intrinsics(&self) -> Intrinsics {
+        Intrinsics {
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+        }
+    }
+
+    /// `t_imu_cam`: maps CAM points into IMU coordinates.
+    #[allow(dead_code)] // API for the run/replay wiring; exercised by the tests below.
+    pub fn t_imu_cam(&self) -> Pose {
+        self.t_imu_cam.pose()
+    }
+
+    pub fn validate(&self) -> anyhow::Result<()> {
+        for (key, v) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("[camera] {key} = {v}: must be a positive number of pixels");
+            }
+        }
+        for (key, v) in [("cx", self.cx), ("cy", self.cy)] {
+            if !v.is_finite() {
+                bail!("[camera] {key} = {v}: must be a finite number of pixels");
+            }
+        }
+        if self.width == 0 || self.height == 0 {
+            bail!("[camera] width and height must be at least 1 pixel");
+        }
+        if !(self.depth_scale_m.is_finite() && self.depth_scale_m > 0.0) {
+            bail!(
+                "[camera] depth_scale_m = {}: must be a positive number of metres per unit",
+                self.depth_scale_m
+            );
+        }
+        let r = &self.depth_range;
+        if !(r.min_m.is_finite() && r.max_m.is_finite() && 0.0 <= r.min_m && r.min_m < r.max_m) {
+            bail!(
+                "[camera.depth_range] min_m = {}, max_m = {}: need 0 <= min_m < max_m, metres",
+                r.min_m,
+                r.max_m
+            );
+        }
+        if !self.time_offset.is_finite() {
+            bail!("[camera] time_offset must be a finite number of seconds");
+        }
+        self.t_imu_cam.validate("[camera.t_imu_cam]")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point3;
+
+    #[test]
+    fn default_extrinsic_maps_optical_axes_to_body_axes() {
+        let t = CameraConfig::default().t_imu_cam();
+        // CAM forward (z) is IMU forward (x), CAM right (x) is IMU -y (y is left), CAM down is -z.
+        let p = |x, y, z| t * Point3::new(x, y, z);
+        assert!((p(0.0, 0.0, 1.0) - Point3::new(0.94, 0.0, 0.0)).norm() < 1e-12);
+        assert!((p(1.0, 0.0, 0.0) - Point3::new(-0.06, -1.0, 0.0)).norm() < 1e-12);
+        assert!((p(0.0, 1.0, 0.0) - Point3::new(-0.06, 0.0, -1.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn invalid_values_name_the_key() {
+        let mut c = CameraConfig::default();
+        c.t_imu_cam.rotation[2] = [0.0, -1.0, 1.0]; // the thesis text's typo
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("[camera.t_imu_cam].rotation"));
+        let mut c = CameraConfig::default();
+        c.depth_range.max_m = 0.5;
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("[camera.depth_range]"));
+        let mut c = CameraConfig::default();
+        c.fx = 0.0;
+        assert!(c.validate().unwrap_err().to_string().contains("fx"));
+    }
+}
