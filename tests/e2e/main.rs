@@ -1,3 +1,4 @@
 //! End-to-end tests of the whole system. One module per area; add a `mod` line per file.
 
 mod binary;
+mod pcl_oracle;
