@@ -27,6 +27,8 @@ enum Command {
     /// Prior-map tools.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
+    /// Synthetic sequence with ground truth: a room or corridor, a flight, Xtion + Phidget noise.
+    Simulate(cmd::simulate::SimulateArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +36,7 @@ fn main() -> std::process::ExitCode {
     init_logging(cli.verbose);
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
+        Command::Simulate(a) => cmd::simulate::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -44,8 +44,9 @@ fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     Vector3::from_fn(|_, _| rng.sample(StandardNormal))
 }
 
+/// Rounds to a multiple of `step`; `+ 0.0` turns a rounded `-0.0` into `0.0` for the files.
 fn quantize(x: f64, step: f64) -> f64 {
-    (x / step).round() * step
+    (x / step).round() * step + 0.0
 }
 
 impl ImuSynth {

@@ -520,3 +520,50 @@ fn bad_configs_name_the_field() {
         "{e}"
     );
 }
+
+/// Worst angle between the recorded orientation and the true attitude, and that at the end
+/// of the rest recording, degrees.
+fn madgwick_errors(cfg: &SimConfig) -> (f64, f64) {
+    let out = simulate(cfg).unwrap();
+    let cal = out.sequence.calibration.last().unwrap();
+    let at_rest = cal
+        .orientation
+        .angle_to(&out.trajectory.flight(0.0).rotation)
+        .to_degrees();
+    let mut worst: f64 = 0.0;
+    for r in &out.sequence.imu {
+        let tau = (r.sample.t.nanos() - out.clock_shift) as f64 * 1e-9;
+        worst = worst.max(
+            r.orientation
+                .angle_to(&out.trajectory.rotation(tau))
+                .to_degrees(),
+        );
+    }
+    (at_rest, worst)
+}
+
+#[test]
+fn madgwick_orientation_tracks_the_true_attitude_in_enu() {
+    // WORLD is ENU with no declination, so the filter's FIX_R_IMU should be R_world_imu.
+    let mut cfg = SimConfig::small(TrajectoryKind::Figure8, 10.0);
+    cfg.camera.width = 8;
+    cfg.camera.height = 6;
+    cfg.camera.rate_hz = 1.0;
+    cfg.map.spacing_m = 0.2;
+    // Gyro only (beta = 0) on exact data: the stamps, rates and initial attitude agree.
+    cfg.imu.noise = ImuNoise::off();
+    cfg.imu.madgwick.beta = 0.0;
+    let (at_rest, worst) = madgwick_errors(&cfg);
+    assert!(
+        at_rest < 0.01 && worst < 0.2,
+        "gyro only: {at_rest} {worst}"
+    );
+    // The default filter on noisy data while hovering: the accelerometer bias tilts it a
+    // little. (In the figure-eight, beta = 0.1 pulls it up to ~6 deg towards the
+    // acceleration-disturbed "gravity": that is Madgwick, not the data.)
+    cfg.trajectory = TrajectoryKind::Hover;
+    cfg.imu.noise = ImuNoise::default();
+    cfg.imu.madgwick.beta = 0.1;
+    let (at_rest, worst) = madgwick_errors(&cfg);
+    assert!(at_rest < 1.0 && worst < 1.5, "hover: {at_rest} {worst}");
+}

@@ -1,0 +1,363 @@
+//! `maploc simulate OUT_DIR`: a synthetic sequence with ground truth, in the thesis layout.
+//!
+//! Writes `OUT_DIR/map.pcd` (MAP frame), `OUT_DIR/sequence_<n>/` (frames, IMU with our
+//! Madgwick's orientation, origin, calibration rest recording, `groundtruth.txt`), and beside
+//! them in the sequence directory: `true_biases.txt` (per IMU sample: `t_s bax bay baz bgx bgy
+//! bgz`, m/s^2 and rad/s, body frame, the bias each sample contains), `flying_pixels.txt` (per
+//! frame: `cloud_<k>.pcd` and the row-major indices of its mixed pixels) and `sim_info.json`
+//! (the configuration, true origin, `t_map_world`, gravity in MAP, the kidnap jump).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use maploc_formats::pcd::{write_pcd, Encoding};
+use maploc_formats::sequence::{files, sequence_dir, SequenceWriter};
+use maploc_geom::pose::to_rows_3x4;
+use maploc_sim::{
+    simulate_with_progress, DepthNoise, Ghosting, ImuNoise, Kidnap, MapTilt, OriginError,
+    SceneKind, SimConfig, SimOutput, TrajectoryKind,
+};
+
+#[derive(Copy, Clone, Debug, ValueEnum)]
+pub enum SceneArg {
+    Room,
+    Corridor,
+}
+
+#[derive(Copy, Clone, Debug, ValueEnum)]
+pub enum TrajectoryArg {
+    Thesis,
+    Hover,
+    Figure8,
+    Aggressive,
+}
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// Map directory to create: `map.pcd` and `sequence_<n>/` go here.
+    pub out_dir: PathBuf,
+    #[arg(long, value_enum, default_value = "room")]
+    pub scene: SceneArg,
+    #[arg(long, value_enum, default_value = "figure8")]
+    pub trajectory: TrajectoryArg,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Sequence length, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Sequence number n of `sequence_<n>/`.
+    #[arg(long, default_value_t = 1)]
+    pub sequence: u32,
+    /// A MAP frame that is not level (the default tilt: 12 deg roll, -17 deg pitch, 35 deg yaw
+    /// and an offset).
+    #[arg(long)]
+    pub tilted_map: bool,
+    /// Kidnap the rig at T seconds (a jump of at least 0.5 m / 30 deg the IMU does not see).
+    #[arg(long, value_name = "T")]
+    pub kidnap: Option<f64>,
+    /// Perturb origin.txt by CM centimetres and DEG degrees (random directions).
+    #[arg(long, value_name = "CM,DEG")]
+    pub origin_error: Option<String>,
+    /// Depth resolution, e.g. 640x480 or 160x120 (intrinsics scale with it).
+    #[arg(long, value_name = "WxH", default_value = "640x480")]
+    pub resolution: String,
+    /// Depth frame rate, Hz.
+    #[arg(long, default_value_t = 30.0)]
+    pub rate: f64,
+    /// Camera stamps late by this many milliseconds relative to the IMU.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub time_offset_ms: f64,
+    /// Exact depth: no noise, quantization, dropouts or flying pixels.
+    #[arg(long)]
+    pub no_depth_noise: bool,
+    /// Exact IMU: no bias, noise or quantization.
+    #[arg(long)]
+    pub no_imu_noise: bool,
+    /// Map surface sample spacing, metres.
+    #[arg(long, default_value_t = 0.02)]
+    pub map_spacing: f64,
+    /// Aim for about this many map points instead of a spacing.
+    #[arg(long)]
+    pub map_points: Option<usize>,
+    /// Ghost surfaces in the map as a map fused from many frames would have.
+    #[arg(long)]
+    pub ghosting: bool,
+    /// Frames as ascii PCD instead of binary_compressed.
+    #[arg(long)]
+    pub ascii: bool,
+}
+
+fn parse_resolution(s: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--resolution {s:?}: expected WxH, e.g. 640x480"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .with_context(|| format!("--resolution {s:?}: {v:?} is not a pixel count"))
+    };
+    Ok((parse(w)?, parse(h)?))
+}
+
+fn parse_origin_error(s: &str) -> anyhow::Result<OriginError> {
+    let (cm, deg) = s
+        .split_once(',')
+        .with_context(|| format!("--origin-error {s:?}: expected CM,DEG, e.g. 5,3"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+            .with_context(|| format!("--origin-error {s:?}: {v:?} is not a non-negative number"))
+    };
+    Ok(OriginError {
+        translation_m: parse(cm)? / 100.0,
+        rotation_deg: parse(deg)?,
+    })
+}
+
+/// The simulator configuration the arguments describe.
+pub fn config(args: &SimulateArgs) -> anyhow::Result<SimConfig> {
+    let mut c = SimConfig {
+        seed: args.seed,
+        scene: match args.scene {
+            SceneArg::Room => SceneKind::Room,
+            SceneArg::Corridor => SceneKind::Corridor,
+        },
+        trajectory: match args.trajectory {
+            TrajectoryArg::Thesis => TrajectoryKind::Thesis,
+            TrajectoryArg::Hover => TrajectoryKind::Hover,
+            TrajectoryArg::Figure8 => TrajectoryKind::Figure8,
+            TrajectoryArg::Aggressive => TrajectoryKind::Aggressive,
+        },
+        duration_s: args.duration,
+        ..SimConfig::default()
+    };
+    (c.camera.width, c.camera.height) = parse_resolution(&args.resolution)?;
+    c.camera.rate_hz = args.rate;
+    c.camera.time_offset_s = args.time_offset_ms * 1e-3;
+    if args.no_depth_noise {
+        c.camera.noise = DepthNoise::off();
+    }
+    if args.no_imu_noise {
+        c.imu.noise = ImuNoise::off();
+    }
+    c.map.spacing_m = args.map_spacing;
+    c.map.target_points = args.map_points;
+    if args.ghosting {
+        c.map.ghosting = Some(Ghosting::default());
+    }
+    if args.tilted_map {
+        c.map_tilt = Some(MapTilt::default());
+    }
+    if let Some(t) = args.kidnap {
+        c.kidnap = Some(Kidnap {
+            t_s: t,
+            ..Kidnap::default()
+        });
+    }
+    if let Some(e) = &args.origin_error {
+        c.origin_error = Some(parse_origin_error(e)?);
+    }
+    Ok(c)
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let b = ProgressBar::new(len);
+    b.set_style(
+        ProgressStyle::with_template(
+            "{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    b.set_message(what.to_string());
+    b
+}
+
+pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
+    let cfg = config(&args)?;
+    let seq_dir = sequence_dir(&args.out_dir, args.sequence);
+    if seq_dir.join(files::PARAMETERS).exists() {
+        bail!(
+            "{} already holds a sequence: choose another --sequence or OUT_DIR",
+            seq_dir.display()
+        );
+    }
+    let render = bar(0, "rendering");
+    let out = simulate_with_progress(&cfg, |done, total| {
+        render.set_length(total as u64);
+        render.set_position(done as u64);
+    })
+    .context("simulating")?;
+    render.finish();
+    write_output(&args.out_dir, args.sequence, &out, args.ascii)?;
+    eprintln!(
+        "wrote {} frames, {} IMU samples, {} map points to {}",
+        out.sequence.frames.len(),
+        out.sequence.imu.len(),
+        out.map.len(),
+        args.out_dir.display()
+    );
+    Ok(())
+}
+
+/// Writes the map, the sequence and the simulator's extra truth files.
+pub fn write_output(out_dir: &Path, n: u32, out: &SimOutput, ascii: bool) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("creating map directory {}", out_dir.display()))?;
+    let map_path = out_dir.join(files::MAP);
+    write_pcd(&map_path, &out.map, Encoding::BinaryCompressed)
+        .with_context(|| format!("writing {}", map_path.display()))?;
+
+    let seq = &out.sequence;
+    let encoding = if ascii {
+        Encoding::Ascii
+    } else {
+        Encoding::BinaryCompressed
+    };
+    let mut w = SequenceWriter::create(out_dir, n)?
+        .with_zero(maploc_geom::MonoTime::ZERO)
+        .with_encoding(encoding);
+    let writing = bar((seq.frames.len() + seq.imu.len()) as u64, "writing");
+    // Interleaved in time order, as the recorder writes.
+    let (mut i, mut j) = (0, 0);
+    while i < seq.frames.len() || j < seq.imu.len() {
+        let frame_next = match (seq.frames.get(i), seq.imu.get(j)) {
+            (Some(f), Some(r)) => f.t <= r.sample.t,
+            (Some(_), None) => true,
+            _ => false,
+        };
+        if frame_next {
+            w.append_frame(&seq.frames[i])?;
+            i += 1;
+        } else {
+            w.append_imu(&seq.imu[j])?;
+            j += 1;
+        }
+        writing.inc(1);
+    }
+    w.write_origin(&seq.origin)?;
+    w.write_calibration(&seq.calibration)?;
+    w.write_ground_truth(&seq.ground_truth)?;
+    let dir = w.dir().to_path_buf();
+    w.finish()?;
+    writing.finish();
+
+    let mut biases = String::from("# t_s bax bay baz bgx bgy bgz (m/s^2, rad/s, IMU body frame)\n");
+    for b in &out.true_biases {
+        let (a, g) = (b.accel, b.gyro);
+        writeln!(
+            biases,
+            "{:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            b.t.as_secs_f64(),
+            a.x,
+            a.y,
+            a.z,
+            g.x,
+            g.y,
+            g.z
+        )?;
+    }
+    write_file(&dir.join("true_biases.txt"), &biases)?;
+
+    let mut flying =
+        String::from("# cloud_<k>.pcd then the row-major indices of its mixed pixels\n");
+    for (k, px) in out.flying_pixels.iter().enumerate() {
+        write!(flying, "cloud_{}.pcd", k + 1)?;
+        for p in px {
+            write!(flying, " {p}")?;
+        }
+        flying.push('\n');
+    }
+    write_file(&dir.join("flying_pixels.txt"), &flying)?;
+
+    let info = serde_json::json!({
+        "config": out.config,
+        "true_origin_3x4": to_rows_3x4(&out.true_origin),
+        "origin_3x4": to_rows_3x4(&out.sequence.origin),
+        "t_map_world_3x4": to_rows_3x4(&out.t_map_world),
+        "gravity_map_mps2": [out.gravity_map.x, out.gravity_map.y, out.gravity_map.z],
+        "camera_time_offset_s": out.config.camera.time_offset_s,
+        "kidnap": out.kidnap.map(|k| serde_json::json!({
+            "t_s": k.t.as_secs_f64(),
+            "j_world_3x4": to_rows_3x4(&k.j_world),
+            "translation_m": k.translation_m,
+            "rotation_deg": k.rotation_rad.to_degrees(),
+        })),
+    });
+    write_file(
+        &dir.join("sim_info.json"),
+        &serde_json::to_string_pretty(&info)?,
+    )?;
+    Ok(())
+}
+
+fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_arguments_name_the_flag() {
+        let e = parse_resolution("640by480").unwrap_err().to_string();
+        assert!(e.contains("--resolution") && e.contains("WxH"), "{e}");
+        let e = parse_resolution("640xabc").unwrap_err().to_string();
+        assert!(e.contains("\"abc\""), "{e}");
+        let e = parse_origin_error("5").unwrap_err().to_string();
+        assert!(e.contains("--origin-error") && e.contains("CM,DEG"), "{e}");
+        let e = parse_origin_error("5,-3").unwrap_err().to_string();
+        assert!(e.contains("\"-3\""), "{e}");
+        let o = parse_origin_error("5,3").unwrap();
+        assert!((o.translation_m - 0.05).abs() < 1e-12 && o.rotation_deg == 3.0);
+    }
+
+    #[test]
+    fn writes_a_sequence_the_reader_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let args = SimulateArgs {
+            out_dir: dir.path().to_path_buf(),
+            scene: SceneArg::Room,
+            trajectory: TrajectoryArg::Hover,
+            seed: 3,
+            duration: 0.5,
+            sequence: 1,
+            tilted_map: true,
+            kidnap: None,
+            origin_error: Some("5,3".into()),
+            resolution: "32x24".into(),
+            rate: 10.0,
+            time_offset_ms: 0.0,
+            no_depth_noise: false,
+            no_imu_noise: false,
+            map_spacing: 0.2,
+            map_points: None,
+            ghosting: false,
+            ascii: false,
+        };
+        let cfg = config(&args).unwrap();
+        let out = maploc_sim::simulate(&cfg).unwrap();
+        write_output(dir.path(), 1, &out, false).unwrap();
+        let back = maploc_formats::sequence::read_sequence(dir.path(), 1).unwrap();
+        assert_eq!(back.frames.len(), out.sequence.frames.len());
+        assert_eq!(back.imu.len(), out.sequence.imu.len());
+        assert_eq!(back.ground_truth.len(), out.sequence.ground_truth.len());
+        let (dt, _) = maploc_geom::pose::pose_distance(&back.origin, &out.sequence.origin);
+        assert!(dt < 1e-5);
+        let seq = dir.path().join("sequence_1");
+        let biases = std::fs::read_to_string(seq.join("true_biases.txt")).unwrap();
+        assert_eq!(biases.lines().count(), out.true_biases.len() + 1);
+        // A second run into the same place is refused, naming the directory.
+        let again = SequenceWriter::create(dir.path(), 1)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(again.contains("sequence_1"), "{again}");
+    }
+}
