@@ -132,7 +132,7 @@ fn pcl_oracle_inputs_are_reproduced_by_the_projection() {
             .points
             .iter()
             .enumerate()
-            .filter(|(i, p)| (i % w) % 2 == 0 && (i / w) % 2 == 0 && is_finite(p))
+            .filter(|(i, p)| (i % w) & 1 == 0 && (i / w) & 1 == 0 && is_finite(p))
             .map(|(_, p)| *p)
             .collect();
         let committed = maploc_formats::pcd::read_pcd(fixture(pcd)).unwrap();
