@@ -29,6 +29,12 @@ enum Command {
     Map(cmd::map::MapCommand),
     /// Synthetic sequence with ground truth: a room or corridor, a flight, Xtion + Phidget noise.
     Simulate(cmd::simulate::SimulateArgs),
+    /// Process a recorded sequence against a map (the thesis' processor).
+    Replay(cmd::replay::ReplayArgs),
+    /// Simulate a room and a figure-eight flight, localize it in both modes, evaluate.
+    Demo(cmd::demo::DemoArgs),
+    /// Per-stage timings on a simulated frame and map, to size a companion computer.
+    Bench(cmd::bench::BenchArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,6 +43,9 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Replay(a) => cmd::replay::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -2,3 +2,6 @@
 
 pub mod map;
 pub mod simulate;
+pub mod replay;
+pub mod demo;
+pub mod bench;

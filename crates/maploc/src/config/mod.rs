@@ -8,6 +8,7 @@
 
 pub mod camera;
 pub mod frame;
+pub mod localizer;
 pub mod map;
 
 use std::path::Path;
@@ -28,6 +29,9 @@ pub struct Config {
     /// `[frame]`: the filter chain applied to every camera frame.
     #[serde(default)]
     pub frame: frame::FrameConfig,
+    /// `[localizer]`: estimator mode, noise densities, gates, re-acquisition.
+    #[serde(default)]
+    pub localizer: localizer::LocalizerConfig,
 }
 
 impl Config {

@@ -1,0 +1,292 @@
+//! `maploc replay`: the thesis' processor. Runs a recorded sequence against a map through the
+//! same localizer the daemon runs, in timestamp order, and writes the causal estimate.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use clap::Args;
+
+use maploc_fusion::driver::{self, DriverParams, Progress, RunResult};
+use maploc_fusion::engine::{build_localizer, EngineParams};
+use maploc_fusion::params::Extrinsic;
+use maploc_fusion::{LocalizerParams, Mode};
+use maploc_geom::{Point, PointCloud, Sequence, StampedPose};
+
+use crate::config::Config;
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// Map directory: map.pcd and sequence_<n>/ (the thesis layout).
+    pub map_dir: PathBuf,
+    /// Sequence number (the thesis' -s).
+    #[arg(short = 's', long = "sequence", default_value_t = 1)]
+    pub sequence: u32,
+    /// Thesis-mode moving-average size (the thesis' -f, 1..=50).
+    #[arg(short = 'f', long = "filter-size")]
+    pub filter_size: Option<usize>,
+    /// Estimator: thesis or eskf (default from the config, eskf).
+    #[arg(long)]
+    pub mode: Option<Mode>,
+    /// Configuration file (default: built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory (default: the map directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Emulated processing latency of each frame's fix, milliseconds.
+    #[arg(long = "latency-ms", default_value_t = 0.0)]
+    pub latency_ms: f64,
+}
+
+/// Localizer parameters from the configuration: `[localizer]` plus the rig from `[camera]`.
+pub fn localizer_params(cfg: &Config, mode: Option<Mode>) -> LocalizerParams {
+    let mut p = cfg.localizer;
+    if let Some(m) = mode {
+        p.mode = m;
+    }
+    p.rig.t_imu_cam = Extrinsic {
+        rotation: cfg.camera.t_imu_cam.rotation,
+        translation: cfg.camera.t_imu_cam.translation_m,
+    };
+    p.rig.camera_time_offset_s = cfg.camera.time_offset;
+    p
+}
+
+/// The one processing path of `replay` and `demo`: localizer with the real engines, driven
+/// over the sequence, with wall-clock stage timings and a progress display.
+pub fn process(
+    seq: &Sequence,
+    map: &PointCloud,
+    params: &LocalizerParams,
+    engines: &EngineParams,
+    latency_s: f64,
+    label: &str,
+) -> anyhow::Result<RunResult> {
+    if seq.imu.is_empty() {
+        bail!("the sequence has no IMU samples: nothing to localize");
+    }
+    let mut loc = build_localizer(params, engines, map, seq).map_err(anyhow::Error::msg)?;
+    let t0 = Instant::now();
+    let mut clock = || t0.elapsed().as_nanos() as u64;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new(seq.imu.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:40}] {percent:>3}% {msg} eta {eta}",
+            )
+            .expect("static template")
+            .progress_chars("=> "),
+        );
+        b.set_prefix(label.to_string());
+        b
+    });
+    let mut last_pct = usize::MAX;
+    let start = Instant::now();
+    let mut progress = |p: &Progress| {
+        let pct = p.imu_done * 100 / p.imu_total.max(1);
+        match &bar {
+            Some(b) => {
+                b.set_position(p.imu_done as u64);
+                b.set_message(format!("t={:.1}s {}", p.sequence_time_s, p.state.as_str()));
+            }
+            None if pct / 10 != last_pct / 10 => {
+                // The thesis' progress line: percent, simulated time, processing time, remaining.
+                let el = start.elapsed().as_secs_f64();
+                let rem = if pct > 0 {
+                    el * (100 - pct) as f64 / pct as f64
+                } else {
+                    0.0
+                };
+                eprintln!(
+                    "{label}: {pct:3}%  sequence {:7.2} s  processing {el:7.2} s  remaining {rem:6.1} s  {}",
+                    p.sequence_time_s,
+                    p.state.as_str()
+                );
+                last_pct = pct;
+            }
+            None => {}
+        }
+    };
+    let r = driver::run(
+        &mut loc,
+        seq,
+        &DriverParams {
+            latency_s,
+            single_worker: false,
+        },
+        &mut clock,
+        &mut progress,
+    );
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    Ok(r)
+}
+
+/// The written estimate: `t_map_imu` at IMU rate.
+pub fn trajectory(r: &RunResult) -> Vec<StampedPose> {
+    r.estimates
+        .iter()
+        .map(|e| StampedPose {
+            t: e.t,
+            pose: e.t_map_imu,
+        })
+        .collect()
+}
+
+fn ms(t: &maploc_fusion::driver::Timing) -> String {
+    format!(
+        "avg {:8.3} ms  max {:8.3} ms  min {:8.3} ms  (n={})",
+        t.mean_ns() * 1e-6,
+        t.max_ns as f64 * 1e-6,
+        t.min_ns as f64 * 1e-6,
+        t.count
+    )
+}
+
+/// The end-of-run summary (the thesis printed avg/max/min per IMU sample and per cloud).
+pub fn print_summary(r: &RunResult) {
+    let t = &r.timings;
+    println!(
+        "IMU step (us)   avg {:.2} us  max {:.2} us  min {:.2} us",
+        t.imu_step.mean_ns() * 1e-3,
+        t.imu_step.max_ns as f64 * 1e-3,
+        t.imu_step.min_ns as f64 * 1e-3
+    );
+    println!("frame prepare   {}", ms(&t.frame_prepare));
+    println!("frame register  {}", ms(&t.frame_register));
+    println!("frame total     {}", ms(&t.frame_total));
+    println!(
+        "frames: {} total, {} accepted, {} rejected, {} dropped; reacquired {}; rejections {:?}",
+        r.frames_total,
+        r.frames_accepted(),
+        r.frames_rejected(),
+        r.frames_dropped,
+        r.stats.reacquired,
+        r.stats.rejected_by_reason
+    );
+    println!(
+        "time in state: TRACKING {:.2} s, DEGRADED {:.2} s, LOST {:.2} s",
+        r.seconds_tracking, r.seconds_degraded, r.seconds_lost
+    );
+}
+
+/// ATE (m, no alignment) and rotation RMSE (deg) against ground truth.
+pub fn evaluate(gt: &[StampedPose], est: &[StampedPose]) -> anyhow::Result<maploc_eval::AteReport> {
+    maploc_eval::ate(gt, est, &maploc_eval::AteOptions::default())
+        .context("evaluating against ground truth")
+}
+
+/// Writes trajectory.txt, summary.json, sequence_<n>result.pcd and plot.svg into `dir`.
+pub fn write_outputs(
+    dir: &Path,
+    n: u32,
+    map: &PointCloud,
+    r: &RunResult,
+    gt: &[StampedPose],
+    extra: serde_json::Value,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let traj = trajectory(r);
+    let tpath = dir.join("trajectory.txt");
+    maploc_formats::tum::write_tum(&tpath, &traj)
+        .with_context(|| format!("cannot write {}", tpath.display()))?;
+    let spath = dir.join("summary.json");
+    let mut summary = serde_json::to_value(r).context("serializing the summary")?;
+    summary["extra"] = extra;
+    std::fs::write(&spath, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| format!("cannot write {}", spath.display()))?;
+    // The thesis' result: the map with the trajectory points drawn in (every 10th estimate).
+    let mut drawn = map.clone();
+    drawn.points.extend(traj.iter().step_by(10).map(|s| {
+        let p = s.pose.translation.vector;
+        Point::new(p.x as f32, p.y as f32, p.z as f32)
+    }));
+    drawn.set_unorganized();
+    let ppath = dir.join(format!("sequence_{n}result.pcd"));
+    maploc_formats::pcd::write_pcd(&ppath, &drawn, maploc_formats::pcd::Encoding::Binary)
+        .with_context(|| format!("cannot write {}", ppath.display()))?;
+    if !gt.is_empty() {
+        let res = maploc_eval::ate_residuals(gt, &traj, &maploc_eval::AteOptions::default())
+            .context("evaluating against ground truth")?;
+        let stride = (map.points.len() / 20_000).max(1);
+        let pts: Vec<Point> = map.points.iter().step_by(stride).copied().collect();
+        let panels = maploc_eval::plot::eval_figure(gt, &res, &pts);
+        let mut svg = String::new();
+        maploc_eval::plot::write_svg(&mut svg, &panels, maploc_eval::plot::FigureSize::default())
+            .context("drawing the plot")?;
+        let path = dir.join("plot.svg");
+        std::fs::write(&path, svg).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
+    let cfg = match &args.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    let mut params = localizer_params(&cfg, args.mode);
+    if let Some(f) = args.filter_size {
+        params.thesis.filter_size = f;
+    }
+    params
+        .validate()
+        .map_err(anyhow::Error::msg)
+        .context("invalid localizer settings")?;
+    let seq = maploc_formats::sequence::read_sequence(&args.map_dir, args.sequence).with_context(
+        || {
+            format!(
+                "reading sequence {} of {}",
+                args.sequence,
+                args.map_dir.display()
+            )
+        },
+    )?;
+    let map_path = args.map_dir.join("map.pcd");
+    let raw = maploc_formats::pcd::read_pcd(&map_path)
+        .with_context(|| format!("reading the map {}", map_path.display()))?;
+    let map = if crate::config::map::prepared_sidecar(&map_path)?.is_some() {
+        raw
+    } else {
+        let mut out = PointCloud::new();
+        maploc_cloud::FilterChain::new(cfg.map.chain.clone()).apply(&raw, &mut out);
+        out
+    };
+    let engines = EngineParams {
+        frame: cfg.frame.chain.clone(),
+        ..EngineParams::default()
+    };
+    let r = process(
+        &seq,
+        &map,
+        &params,
+        &engines,
+        args.latency_ms * 1e-3,
+        "replay",
+    )?;
+    print_summary(&r);
+    let gt = &seq.ground_truth;
+    if !gt.is_empty() {
+        let a = evaluate(gt, &trajectory(&r))?;
+        println!(
+            "ATE {:.2} cm (RMSE, no alignment), rotation RMSE {:.3} deg, {} matched poses",
+            a.translation_m.rmse * 100.0,
+            a.rotation_deg.rmse,
+            a.matched
+        );
+    }
+    let out = args.out.unwrap_or_else(|| args.map_dir.clone());
+    write_outputs(
+        &out,
+        args.sequence,
+        &map,
+        &r,
+        gt,
+        serde_json::json!({ "mode": params.mode }),
+    )?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
