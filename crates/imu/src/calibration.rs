@@ -24,6 +24,8 @@ pub enum CalibrationError {
     Empty { what: &'static str },
     #[error("{what}: sample {index} has a non-finite accelerometer, gyro or orientation value")]
     NonFinite { what: &'static str, index: usize },
+    #[error("{file}: not a calibration file: {message}")]
+    Toml { file: String, message: String },
     #[error(
         "six-position recording with {axis} up reads {reading:?} m/s^2 (mean): its largest \
          component is not {axis}; check which recording is which"
@@ -255,6 +257,21 @@ pub struct ImuCalibration {
 }
 
 impl ImuCalibration {
+    /// Parses the TOML text of a calibration file; `source` names it in errors (a path).
+    /// Unknown keys are errors, so a typo does not silently fall back to defaults.
+    pub fn from_toml(text: &str, source: &str) -> Result<Self, CalibrationError> {
+        toml::from_str(text).map_err(|e| CalibrationError::Toml {
+            file: source.to_owned(),
+            message: e.to_string(),
+        })
+    }
+
+    /// The TOML text of the calibration file.
+    pub fn to_toml(&self) -> String {
+        // Plain numbers, strings and arrays: serialization cannot fail.
+        toml::to_string_pretty(self).expect("calibration serializes to TOML")
+    }
+
     /// Builds the six-position part from the six mean readings (`plus_up[i]`: `+i` up).
     pub fn six_position_from_means(
         plus_up: &[Vector3<f64>; 3],
@@ -446,10 +463,15 @@ mod tests {
             rest,
             six_position: None,
         };
-        let text = toml::to_string(&cal).unwrap();
-        let back: ImuCalibration = toml::from_str(&text).unwrap();
-        assert_eq!(back, cal);
+        let text = cal.to_toml();
+        assert_eq!(ImuCalibration::from_toml(&text, "cal.toml").unwrap(), cal);
         let bad = text.replace("source", "sauce");
-        assert!(toml::from_str::<ImuCalibration>(&bad).is_err());
+        let e = ImuCalibration::from_toml(&bad, "cal.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("cal.toml: not a calibration file") && e.contains("sauce"),
+            "{e}"
+        );
     }
 }

@@ -32,6 +32,8 @@ const TESLA_PER_GAUSS: f64 = 1e-4;
 /// ROS `StatelessOrientation`: below this norm of `mag (T) x accel (m/s^2)` the east direction
 /// is undefined and initialisation is refused.
 const MIN_EAST_NORM: f64 = 1e-7;
+/// Gradient norms below this are rounding noise (see `Madgwick::step`).
+const MIN_GRADIENT_NORM: f64 = 1e-10;
 
 /// Filter parameters (ROS `imu_filter_madgwick` names and defaults).
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -167,9 +169,14 @@ impl Madgwick {
                 let b = Vector3::new(0.0, (h.x * h.x + h.y * h.y).sqrt(), h.z);
                 step += gradient(&q, &b, &m);
             }
+            // Madgwick normalizes the gradient, so any non-zero gradient moves the attitude by
+            // beta * dt. Below MIN_GRADIENT_NORM it is rounding noise (measurements agree with the
+            // attitude to ~1e-10 rad): normalizing it would dither an exact attitude.
             let n = step.norm();
-            if n > 0.0 {
+            if n > MIN_GRADIENT_NORM {
                 step /= n;
+            } else {
+                step = Quaternion::new(0.0, 0.0, 0.0, 0.0);
             }
             if self.params.zeta != 0.0 {
                 // Gyro error implied by the correction direction: 2 q^* (x) step.
@@ -334,6 +341,16 @@ mod tests {
         let up_est = q.inverse() * Vector3::z();
         let up_true = r.inverse() * Vector3::z();
         assert!((up_est - up_true).norm() < 1e-9);
+    }
+
+    #[test]
+    fn exact_attitude_is_a_fixed_point() {
+        let r = UnitQuaternion::from_euler_angles(0.3, -0.2, 2.0);
+        let mut f = Madgwick::new(MadgwickParams::default());
+        for k in 0..100 {
+            let q = f.update(&sample_at(k * 4, &r, Vector3::zeros(), true));
+            assert!(q.angle_to(&r) < 1e-12, "step {k}: {}", q.angle_to(&r));
+        }
     }
 
     #[test]
