@@ -36,8 +36,8 @@ use std::path::{Path, PathBuf};
 
 pub use error::{LineError, SequenceError};
 pub use read::{
-    parse_cloud_line, read_imu_file, read_origin, read_sequence, read_sequence_with_warnings,
-    FrameEntry, SequenceIndex,
+    parse_cloud_line, read_calibration, read_imu_file, read_origin, read_sequence,
+    read_sequence_with_warnings, FrameEntry, SequenceIndex,
 };
 pub use write::{
     write_imu_file, write_imu_records, write_origin, write_sequence, SequenceCounts, SequenceWriter,

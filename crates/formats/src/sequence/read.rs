@@ -68,27 +68,7 @@ impl SequenceIndex {
         let imu = read_imu_lines(&imu_path, imu_count, &mut warnings)?;
         let origin = read_origin(dir.join(files::ORIGIN))?;
 
-        let cal_path = dir.join(files::CALIBRATION);
-        let calibration = if cal_path.exists() {
-            let cal_params = dir.join(files::CALIBRATION_PARAMS);
-            let count = if cal_params.exists() {
-                Some(read_counts(&cal_params, &["Imu_instances"])?[0])
-            } else {
-                warnings.push(format!(
-                    "{}: missing: using every complete line of {}",
-                    cal_params.display(),
-                    files::CALIBRATION
-                ));
-                None
-            };
-            read_imu_lines(&cal_path, count, &mut warnings)?
-        } else {
-            warnings.push(format!(
-                "{}: missing: no rest recording (calibration will need another source)",
-                cal_path.display()
-            ));
-            Vec::new()
-        };
+        let calibration = read_calibration_into(&dir, &mut warnings)?;
         let gt_path = dir.join(files::GROUND_TRUTH);
         let ground_truth = if gt_path.exists() {
             read_tum(&gt_path)?
@@ -156,6 +136,42 @@ pub fn read_sequence_with_warnings(
     n: u32,
 ) -> Result<(Sequence, Vec<String>), SequenceError> {
     SequenceIndex::open(map_dir, n)?.load_all()
+}
+
+/// Reads a sequence directory's rest recording (`imu_calibration.txt`, honouring
+/// `imu_calibration_params.txt`), with warnings; empty with a warning when it is absent.
+pub fn read_calibration(
+    seq_dir: impl AsRef<Path>,
+) -> Result<(Vec<ImuRecord>, Vec<String>), SequenceError> {
+    let mut warnings = Vec::new();
+    let records = read_calibration_into(seq_dir.as_ref(), &mut warnings)?;
+    Ok((records, warnings))
+}
+
+fn read_calibration_into(
+    dir: &Path,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<ImuRecord>, SequenceError> {
+    let cal_path = dir.join(files::CALIBRATION);
+    if !cal_path.exists() {
+        warnings.push(format!(
+            "{}: missing: no rest recording (calibration will need another source)",
+            cal_path.display()
+        ));
+        return Ok(Vec::new());
+    }
+    let cal_params = dir.join(files::CALIBRATION_PARAMS);
+    let count = if cal_params.exists() {
+        Some(read_counts(&cal_params, &["Imu_instances"])?[0])
+    } else {
+        warnings.push(format!(
+            "{}: missing: using every complete line of {}",
+            cal_params.display(),
+            files::CALIBRATION
+        ));
+        None
+    };
+    read_imu_lines(&cal_path, count, warnings)
 }
 
 /// Reads a standalone thesis IMU file (`imus_data.txt` or `imu_calibration.txt` format): every
