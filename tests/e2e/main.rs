@@ -2,3 +2,4 @@
 
 mod binary;
 mod pcl_oracle;
+mod map_prepare;

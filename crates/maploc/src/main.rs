@@ -29,6 +29,10 @@ enum Command {
     Map(cmd::map::MapCommand),
     /// Synthetic sequence with ground truth: a room or corridor, a flight, Xtion + Phidget noise.
     Simulate(cmd::simulate::SimulateArgs),
+    /// Re-run the orientation filter (our Madgwick) over a recorded IMU file.
+    Ahrs(cmd::ahrs::AhrsArgs),
+    /// IMU calibration from a rest recording (and the six-position test) -> a TOML file.
+    Calibrate(cmd::calibrate::CalibrateArgs),
     /// Process a recorded sequence against a map (the thesis' processor).
     Replay(cmd::replay::ReplayArgs),
     /// Simulate a room and a figure-eight flight, localize it in both modes, evaluate.
@@ -43,6 +47,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Ahrs(a) => cmd::ahrs::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Replay(a) => cmd::replay::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),

@@ -52,8 +52,12 @@ impl<T> Override<T> {
 
 #[derive(Copy, Clone, Debug, ValueEnum)]
 pub enum EncodingArg {
+    /// Text, one point per line (largest, slowest).
     Ascii,
+    /// Packed float32 records.
     Binary,
+    /// LZF-compressed, field by field (smallest; PCL's spelling of the name).
+    #[value(name = "binary_compressed", alias = "binary-compressed")]
     BinaryCompressed,
 }
 

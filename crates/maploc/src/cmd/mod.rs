@@ -2,6 +2,8 @@
 
 pub mod map;
 pub mod simulate;
+pub mod ahrs;
+pub mod calibrate;
 pub mod replay;
 pub mod demo;
 pub mod bench;

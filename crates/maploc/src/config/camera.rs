@@ -193,8 +193,10 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("[camera.depth_range]"));
-        let mut c = CameraConfig::default();
-        c.fx = 0.0;
+        let c = CameraConfig {
+            fx: 0.0,
+            ..CameraConfig::default()
+        };
         assert!(c.validate().unwrap_err().to_string().contains("fx"));
     }
 }
