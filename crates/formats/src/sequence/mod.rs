@@ -34,6 +34,10 @@ mod tests;
 
 use std::path::{Path, PathBuf};
 
+use maploc_geom::PointCloud;
+
+use crate::pcd::{read_pcd, write_pcd, Encoding, PcdError};
+
 pub use error::{LineError, SequenceError};
 pub use read::{
     parse_cloud_line, read_calibration, read_imu_file, read_origin, read_sequence,
@@ -64,4 +68,24 @@ pub fn sequence_dir(map_dir: impl AsRef<Path>, n: u32) -> PathBuf {
 /// `<map_dir>/map.pcd`.
 pub fn map_path(map_dir: impl AsRef<Path>) -> PathBuf {
     map_dir.as_ref().join(files::MAP)
+}
+
+/// Reads `<map_dir>/map.pcd` (MAP frame).
+pub fn read_map(map_dir: impl AsRef<Path>) -> Result<PointCloud, PcdError> {
+    read_pcd(map_path(map_dir))
+}
+
+/// Writes `<map_dir>/map.pcd`, creating the map directory.
+pub fn write_map(
+    map_dir: impl AsRef<Path>,
+    map: &PointCloud,
+    encoding: Encoding,
+) -> Result<(), SequenceError> {
+    let dir = map_dir.as_ref();
+    std::fs::create_dir_all(dir).map_err(SequenceError::io(dir))?;
+    let path = map_path(dir);
+    write_pcd(&path, map, encoding).map_err(|e| SequenceError::Unwritable {
+        path,
+        what: e.to_string(),
+    })
 }

@@ -432,3 +432,14 @@ fn cloud_line_forms() {
     assert!(parse_cloud_line("cloud_.pcd 1").is_err());
     assert!(parse_cloud_line("image_3.pcd 1").is_err());
 }
+
+#[test]
+fn map_round_trip() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("new_map");
+    let map = PointCloud::from_points(cloud(1.0).points);
+    write_map(&dir, &map, Encoding::Binary).unwrap();
+    assert_eq!(read_map(&dir).unwrap(), map);
+    let e = read_map(tmp.path()).unwrap_err().to_string();
+    assert!(e.contains("map.pcd"), "{e}");
+}
