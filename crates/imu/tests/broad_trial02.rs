@@ -6,7 +6,9 @@
 //! first accelerometer + magnetometer sample in the magnetic ENU frame the truth is expressed
 //! in. Ours initialises the same way (ROS stateless orientation, ENU), so its heading is not
 //! arbitrary and is scored the same way. The README's alternative (heading aligned over the
-//! first rest phase) is computed and printed beside it for the record.
+//! first rest phase) and an alignment over the scored samples are printed beside it for the
+//! record (with beta 0.1: 2.25 and 1.22 deg total; the first rest attitude's magnetometer
+//! heading is ~0.8 deg off the truth, more than the average over the movement).
 
 use maploc_geom::{ImuSample, MonoTime};
 use maploc_imu::{Madgwick, MadgwickParams};
@@ -78,6 +80,8 @@ enum HeadingAlignment {
     None,
     /// Remove the circular mean heading error of the first rest phase.
     FirstRest,
+    /// Remove the circular mean heading error of the scored (movement) samples.
+    OverMovement,
 }
 
 fn score(rows: &[Row], params: MadgwickParams, alignment: HeadingAlignment) -> Score {
@@ -86,20 +90,25 @@ fn score(rows: &[Row], params: MadgwickParams, alignment: HeadingAlignment) -> S
     assert!(f.is_initialized());
     let first_move = rows.iter().position(|r| r.movement).expect("movement");
     let (mut s, mut c) = (0.0, 0.0);
-    for (r, q) in rows[..first_move].iter().zip(&est) {
-        if let Some(gt) = r.gt {
+    for (i, (r, q)) in rows.iter().zip(&est).enumerate() {
+        let used = match alignment {
+            HeadingAlignment::None => false,
+            HeadingAlignment::FirstRest => i < first_move,
+            HeadingAlignment::OverMovement => r.movement,
+        };
+        if let (Some(gt), true) = (r.gt, used) {
             let (h, _) = heading_inclination(&(q * gt.inverse()));
             s += h.sin();
             c += h.cos();
         }
     }
     assert!(
-        c != 0.0 || s != 0.0,
-        "no ground truth in the first rest phase"
+        alignment == HeadingAlignment::None || c != 0.0 || s != 0.0,
+        "no ground truth to align over"
     );
     let offset = match alignment {
         HeadingAlignment::None => 0.0,
-        HeadingAlignment::FirstRest => s.atan2(c),
+        HeadingAlignment::FirstRest | HeadingAlignment::OverMovement => s.atan2(c),
     };
     let align = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -offset);
     let (mut tot, mut hea, mut inc, mut n) = (0.0, 0.0, 0.0, 0usize);
@@ -149,6 +158,16 @@ fn broad_trial02_default_gains_meet_the_target() {
         "BROAD trial 02, beta 0.1, heading aligned over the first rest phase: total {:.3} deg, \
          heading {:.3} deg, inclination {:.3} deg",
         r.total, r.heading, r.inclination
+    );
+    let m = score(
+        &rows,
+        MadgwickParams::default(),
+        HeadingAlignment::OverMovement,
+    );
+    eprintln!(
+        "BROAD trial 02, beta 0.1, heading aligned over the movement: total {:.3} deg, \
+         heading {:.3} deg, inclination {:.3} deg",
+        m.total, m.heading, m.inclination
     );
     assert!(s.total <= 2.0, "total RMSE {:.3} deg", s.total);
     assert!(
