@@ -124,8 +124,13 @@ impl fmt::Display for EvalReport {
             }
             (mode, Some(al)) => writeln!(
                 f,
-                "alignment: {mode:?} applied to the estimate: rotation {:.4} deg, translation \
+                "alignment: {} applied to the estimate: rotation {:.4} deg, translation \
                  ({:.4}, {:.4}, {:.4}) m, scale {:.6}",
+                if *mode == AlignMode::Sim3 {
+                    "Sim(3)"
+                } else {
+                    "SE(3)"
+                },
                 al.rotation_deg(),
                 al.translation.x,
                 al.translation.y,
