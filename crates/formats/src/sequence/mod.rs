@@ -40,8 +40,8 @@ use crate::pcd::{read_pcd, write_pcd, Encoding, PcdError};
 
 pub use error::{LineError, SequenceError};
 pub use read::{
-    parse_cloud_line, read_calibration, read_imu_file, read_origin, read_sequence,
-    read_sequence_with_warnings, FrameEntry, SequenceIndex,
+    parse_cloud_line, read_calibration, read_imu_file, read_imu_file_with_warnings, read_origin,
+    read_sequence, read_sequence_with_warnings, FrameEntry, SequenceIndex,
 };
 pub use write::{
     write_imu_file, write_imu_records, write_origin, write_sequence, SequenceCounts, SequenceWriter,

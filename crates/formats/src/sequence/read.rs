@@ -181,6 +181,17 @@ pub fn read_imu_file(path: impl AsRef<Path>) -> Result<Vec<ImuRecord>, SequenceE
     read_imu_lines(path.as_ref(), Some(usize::MAX), &mut warnings)
 }
 
+/// Reads a standalone thesis IMU file as a recording left it: an unterminated last line (the
+/// thesis recorder's possibly torn final entry) is dropped with a warning; every other line
+/// must parse.
+pub fn read_imu_file_with_warnings(
+    path: impl AsRef<Path>,
+) -> Result<(Vec<ImuRecord>, Vec<String>), SequenceError> {
+    let mut warnings = Vec::new();
+    let records = read_imu_lines(path.as_ref(), None, &mut warnings)?;
+    Ok((records, warnings))
+}
+
 /// The lines of a text file with their 1-based numbers, blank lines skipped. An unterminated
 /// last line is flagged (`false`) so a caller can drop a half-written entry.
 fn read_lines(path: &Path) -> Result<Vec<(usize, String, bool)>, SequenceError> {
@@ -206,7 +217,8 @@ fn read_lines(path: &Path) -> Result<Vec<(usize, String, bool)>, SequenceError> 
 }
 
 /// Applies a parameters count to the lines of a stream, warning when they disagree.
-/// `count == None` (no parameters file): every line, minus an unterminated last one.
+/// `count == None` (no parameters file): every line, minus an unterminated last one;
+/// `Some(usize::MAX)`: every line, strictly.
 fn take_counted(
     path: &Path,
     mut lines: Vec<(usize, String, bool)>,

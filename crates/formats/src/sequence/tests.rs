@@ -416,6 +416,16 @@ fn imu_file_round_trip_and_strict_standalone_read() {
     std::fs::write(&p, THESIS_IMU).unwrap();
     let e = read_imu_file(&p).unwrap_err().to_string();
     assert!(e.contains("imus_data.txt:4: expected 12 columns"), "{e}");
+    let (recs, warnings) = read_imu_file_with_warnings(&p).unwrap();
+    assert_eq!(recs.len(), 3);
+    assert!(
+        warnings[0].contains("imus_data.txt:4: unterminated"),
+        "{warnings:?}"
+    );
+    // A malformed line that is terminated is still an error.
+    std::fs::write(&p, format!("{THESIS_IMU}\n")).unwrap();
+    let e = read_imu_file_with_warnings(&p).unwrap_err().to_string();
+    assert!(e.contains("imus_data.txt:4: expected 12 columns"), "{e}");
 }
 
 #[test]
