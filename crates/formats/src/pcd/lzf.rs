@@ -39,19 +39,20 @@ const HASH_BITS: u32 = 14;
 /// reject absurd size claims before allocating.
 pub const MAX_RATIO: u64 = (MAX_MATCH / 3) as u64;
 
-/// Decodes `input` into `out`, which is cleared and must end up exactly `size` bytes long.
-/// Never panics; every malformed stream is an [`LzfError`].
+/// Decodes `input` into `out`, which is resized to exactly `size` bytes. Never panics; every
+/// malformed stream is an [`LzfError`] (and `out`'s content is then unspecified).
 pub fn decompress(input: &[u8], size: usize, out: &mut Vec<u8>) -> Result<(), LzfError> {
     out.clear();
-    // Checked before reserving, so a forged size cannot make us allocate gigabytes.
+    // Checked before allocating, so a forged size cannot make us allocate gigabytes.
     if size as u64 > input.len() as u64 * MAX_RATIO {
         return Err(LzfError::ImpossibleSize {
             compressed: input.len(),
             size,
         });
     }
-    out.reserve(size);
+    out.resize(size, 0);
     let mut ip = 0;
+    let mut op = 0;
     while ip < input.len() {
         let at = ip;
         let ctrl = input[ip] as usize;
@@ -61,11 +62,12 @@ pub fn decompress(input: &[u8], size: usize, out: &mut Vec<u8>) -> Result<(), Lz
             let lit = input
                 .get(ip..ip + len)
                 .ok_or(LzfError::LiteralPastInput { at, len })?;
-            if out.len() + len > size {
-                return Err(LzfError::OutputOverflow { at, size });
-            }
-            out.extend_from_slice(lit);
+            let dst = out
+                .get_mut(op..op + len)
+                .ok_or(LzfError::OutputOverflow { at, size })?;
+            dst.copy_from_slice(lit);
             ip += len;
+            op += len;
         } else {
             let mut len = ctrl >> 5;
             if len == 7 {
@@ -76,33 +78,30 @@ pub fn decompress(input: &[u8], size: usize, out: &mut Vec<u8>) -> Result<(), Lz
             let low = *input.get(ip).ok_or(LzfError::BackrefPastInput { at })? as usize;
             ip += 1;
             let distance = (((ctrl & 0x1f) << 8) | low) + 1;
-            let produced = out.len();
-            if distance > produced {
+            if distance > op {
                 return Err(LzfError::BackrefBeforeStart {
                     at,
                     distance,
-                    produced,
+                    produced: op,
                 });
             }
-            if produced + len > size {
+            if op + len > size {
                 return Err(LzfError::OutputOverflow { at, size });
             }
-            let start = produced - distance;
+            let start = op - distance;
             if distance >= len {
-                out.extend_from_within(start..start + len);
+                out.copy_within(start..start + len, op);
             } else {
+                // Overlapping: the reference repeats bytes it is producing (runs).
                 for k in 0..len {
-                    let b = out[start + k];
-                    out.push(b);
+                    out[op + k] = out[start + k];
                 }
             }
+            op += len;
         }
     }
-    if out.len() != size {
-        return Err(LzfError::SizeMismatch {
-            produced: out.len(),
-            size,
-        });
+    if op != size {
+        return Err(LzfError::SizeMismatch { produced: op, size });
     }
     Ok(())
 }
@@ -131,10 +130,14 @@ impl Compressor {
     pub fn compress(&mut self, input: &[u8], out: &mut Vec<u8>) {
         self.table.fill(0);
         let n = input.len();
-        out.reserve(n + n / MAX_LITERAL + 1);
-        let mut lit_ctrl = out.len();
-        out.push(0);
-        let mut lit = 0usize;
+        let base = out.len();
+        // Worst case: all literals, one control byte per 32.
+        out.resize(base + n + n / MAX_LITERAL + 1, 0);
+        let buf = &mut out[base..];
+        let mut op = 0usize; // next output byte
+        let mut ctrl = 0usize; // control byte of the open literal run
+        let mut lit = 0usize; // its length so far
+        op += 1;
         let mut i = 0usize;
         while i + 2 < n {
             let h = hash(input[i], input[i + 1], input[i + 2]);
@@ -149,59 +152,66 @@ impl Compressor {
                     while len < max && input[cand + len] == input[i + len] {
                         len += 1;
                     }
-                    // Close the literal run (or drop its unused control byte).
+                    // Close the literal run, or reuse its unused control byte.
                     if lit > 0 {
-                        out[lit_ctrl] = (lit - 1) as u8;
+                        buf[ctrl] = (lit - 1) as u8;
                     } else {
-                        out.pop();
+                        op -= 1;
                     }
                     let l = len - 2;
                     let off = distance - 1;
                     if l < 7 {
-                        out.push(((l << 5) | (off >> 8)) as u8);
+                        buf[op] = ((l << 5) | (off >> 8)) as u8;
+                        op += 1;
                     } else {
-                        out.push(((7 << 5) | (off >> 8)) as u8);
-                        out.push((l - 7) as u8);
+                        buf[op] = ((7 << 5) | (off >> 8)) as u8;
+                        buf[op + 1] = (l - 7) as u8;
+                        op += 2;
                     }
-                    out.push((off & 0xff) as u8);
-                    // Index the positions inside the match too: better ratio on repetitive
-                    // data (NaN runs of organized clouds).
-                    for k in i + 1..(i + len).min(n.saturating_sub(2)) {
-                        self.table[hash(input[k], input[k + 1], input[k + 2])] = (k + 1) as u32;
-                    }
+                    buf[op] = (off & 0xff) as u8;
+                    op += 1;
                     i += len;
-                    lit_ctrl = out.len();
-                    out.push(0);
+                    // Index the two positions before the next one (as liblzf's fast mode).
+                    for k in i.saturating_sub(2)..i {
+                        if k + 2 < n {
+                            self.table[hash(input[k], input[k + 1], input[k + 2])] = (k + 1) as u32;
+                        }
+                    }
+                    ctrl = op;
+                    op += 1;
                     lit = 0;
                     continue;
                 }
             }
-            out.push(input[i]);
+            buf[op] = input[i];
+            op += 1;
             lit += 1;
             i += 1;
             if lit == MAX_LITERAL {
-                out[lit_ctrl] = (lit - 1) as u8;
-                lit_ctrl = out.len();
-                out.push(0);
+                buf[ctrl] = (lit - 1) as u8;
+                ctrl = op;
+                op += 1;
                 lit = 0;
             }
         }
         while i < n {
-            out.push(input[i]);
+            buf[op] = input[i];
+            op += 1;
             lit += 1;
             i += 1;
             if lit == MAX_LITERAL {
-                out[lit_ctrl] = (lit - 1) as u8;
-                lit_ctrl = out.len();
-                out.push(0);
+                buf[ctrl] = (lit - 1) as u8;
+                ctrl = op;
+                op += 1;
                 lit = 0;
             }
         }
         if lit > 0 {
-            out[lit_ctrl] = (lit - 1) as u8;
+            buf[ctrl] = (lit - 1) as u8;
         } else {
-            out.pop();
+            op -= 1;
         }
+        out.truncate(base + op);
     }
 }
 
