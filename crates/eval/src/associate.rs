@@ -157,6 +157,31 @@ mod tests {
         assert_eq!(pairs(&m), vec![(0, 1)]);
     }
 
+    proptest::proptest! {
+        #[test]
+        fn matches_are_one_to_one_ordered_and_within_tolerance(
+            gt_ms in proptest::collection::btree_set(0i64..2000, 1..60),
+            est_ms in proptest::collection::btree_set(0i64..2000, 1..60),
+            tol_ms in 0i64..30,
+        ) {
+            let gt = at_ms(&gt_ms.into_iter().collect::<Vec<_>>());
+            let est = at_ms(&est_ms.into_iter().collect::<Vec<_>>());
+            let tol = tol_ms as f64 * 1e-3;
+            let Ok(m) = associate(&gt, &est, tol) else {
+                // Only allowed when no pair of stamps is within the tolerance.
+                let none = gt.iter().all(|g| est.iter().all(|e| (g.t - e.t).abs() > tol_ms * 1_000_000));
+                proptest::prop_assert!(none);
+                return Ok(());
+            };
+            for w in m.windows(2) {
+                proptest::prop_assert!(w[0].gt < w[1].gt && w[0].est < w[1].est);
+            }
+            for x in &m {
+                proptest::prop_assert!((gt[x.gt].t - est[x.est].t).abs() <= tol_ms * 1_000_000);
+            }
+        }
+    }
+
     #[test]
     fn errors_name_the_problem() {
         let gt = at_ms(&[0, 10]);

@@ -313,6 +313,16 @@ mod tests {
     }
 
     #[test]
+    fn nothing_to_summarize_is_an_error() {
+        let empty = AteResiduals {
+            alignment: None,
+            residuals: Vec::new(),
+        };
+        let err = summarize(3, 0, &AteOptions::default(), &empty).unwrap_err();
+        assert_eq!(err.to_string(), "there are no matched poses to summarize");
+    }
+
+    #[test]
     fn scale_needs_sim3() {
         let gt = traj(&figure_eight(100), 20, 0);
         let est: Vec<StampedPose> = gt

@@ -491,6 +491,14 @@ mod tests {
     }
 
     #[test]
+    fn unwritable_path_names_the_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("no_such_dir").join("est.txt");
+        let msg = write_tum(&path, &[]).unwrap_err().to_string();
+        assert!(msg.contains("no_such_dir/est.txt"), "{msg}");
+    }
+
+    #[test]
     fn writer_refuses_what_the_reader_would_reject() {
         let p = |ns| StampedPose {
             t: MonoTime(ns),
