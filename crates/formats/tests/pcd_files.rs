@@ -111,3 +111,25 @@ fn read_into_reuses_the_buffer() {
     read_pcd_into(fixture("pcl_bunny/bun4.pcd"), &mut cloud).unwrap();
     assert_eq!(cloud.len(), 361);
 }
+
+#[test]
+fn pcl_written_organized_binary_compressed_with_nan() {
+    let c = read_pcd(fixture(
+        "pcl_written/organized_64x48_nan_binary_compressed.pcd",
+    ))
+    .unwrap();
+    assert_eq!((c.width, c.height, c.len()), (64, 48, 3072));
+    assert_eq!(c.viewpoint.translation.vector.x, 0.25);
+    for (i, p) in c.points.iter().enumerate() {
+        if i % 5 == 0 {
+            assert!(p.x.is_nan() && p.y.is_nan() && p.z.is_nan(), "{i}");
+        } else {
+            let want = Point::new(
+                (i % 64) as f32 * 0.01,
+                (i / 64) as f32 * -0.02,
+                1.0 + (i % 7) as f32 * 1e-3,
+            );
+            assert_eq!(*p, want, "point {i}");
+        }
+    }
+}
