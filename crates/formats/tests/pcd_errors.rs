@@ -88,7 +88,7 @@ fn header_value_problems() {
     contains(&err(t.as_bytes()), &["FIELDS", "missing"]);
     let mut b = HEAD.as_bytes().to_vec();
     b.splice(0..0, [0xff, 0xfe, b'\n']);
-    contains(&err(&b), &["header line 1", "not a PCD header line"]);
+    contains(&err(&b), &["header line 1", "not text (invalid UTF-8)"]);
 }
 
 #[test]
@@ -287,4 +287,54 @@ fn writing_an_inconsistent_cloud_is_an_error() {
         &e.to_string(),
         &["out.pcd", "3 points but width 2 x height 1"],
     );
+}
+
+#[test]
+fn more_header_problems_name_the_line() {
+    let t = HEAD.replace("COUNT 1 1 1", "COUNT 1 0 1") + "DATA ascii\n";
+    contains(&err(t.as_bytes()), &["header line 6", "COUNT", "\"0\""]);
+    let t = HEAD.replace("FIELDS x y z", "FIELDS x y x") + "DATA ascii\n";
+    contains(
+        &err(t.as_bytes()),
+        &["header line 3", "\"x\" appears twice"],
+    );
+    let t = "FIELDS x y z\nDATA ascii\n";
+    contains(&err(t.as_bytes()), &["POINTS", "point count is unknown"]);
+    let t = HEAD.replace("POINTS 2", "POINTS 2 3") + "DATA ascii\n";
+    contains(
+        &err(t.as_bytes()),
+        &["header line 10", "POINTS", "expected one value, found 2"],
+    );
+    let t = HEAD.replace("VIEWPOINT 0 0 0 1 0 0 0", "VIEWPOINT 0 0 nan 1 0 0 0") + "DATA ascii\n";
+    contains(
+        &err(t.as_bytes()),
+        &["header line 9", "\"nan\" is not a finite number"],
+    );
+    let t = HEAD.replace("TYPE F F F", "TYPE F F FF") + "DATA ascii\n";
+    contains(
+        &err(t.as_bytes()),
+        &["header line 5", "\"FF\" is not a field type"],
+    );
+}
+
+#[test]
+fn non_text_ascii_data_line() {
+    let mut b = (HEAD.to_string() + "DATA ascii\n1 2 3\n").into_bytes();
+    b.extend_from_slice(&[0xff, b' ', b'1', b'\n']);
+    contains(&err(&b), &["line 13, column 1", "not text (invalid UTF-8)"]);
+}
+
+#[test]
+fn write_errors_name_the_file() {
+    let c = PointCloud::from_points(vec![Point::origin()]);
+    let e = maploc_formats::pcd::write_pcd("/nonexistent/dir/out.pcd", &c, Encoding::Binary)
+        .unwrap_err()
+        .to_string();
+    contains(&e, &["/nonexistent/dir/out.pcd", "cannot create"]);
+    let mut c = c;
+    c.viewpoint.translation.vector.y = f32::INFINITY;
+    let e = write_pcd_to(Vec::new(), "vp.pcd", &c, Encoding::Ascii)
+        .unwrap_err()
+        .to_string();
+    contains(&e, &["vp.pcd", "viewpoint is not finite"]);
 }

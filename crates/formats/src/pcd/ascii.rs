@@ -37,7 +37,7 @@ pub(crate) fn read(
         let Ok(line) = std::str::from_utf8(raw) else {
             return Err(err(
                 1,
-                PcdErrorKind::Syntax(String::from_utf8_lossy(&raw[..raw.len().min(60)]).into()),
+                PcdErrorKind::NotText(String::from_utf8_lossy(&raw[..raw.len().min(60)]).into()),
             ));
         };
         if line.trim_ascii().is_empty() {

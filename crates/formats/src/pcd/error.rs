@@ -38,8 +38,8 @@ pub enum PcdErrorKind {
         #[source]
         source: std::io::Error,
     },
-    #[error("not a PCD header line: {0:?} (expected VERSION, FIELDS, SIZE, TYPE, COUNT, WIDTH, HEIGHT, VIEWPOINT, POINTS or DATA)")]
-    Syntax(String),
+    #[error("not text (invalid UTF-8): {0:?}; is this a PCD file?")]
+    NotText(String),
     #[error("{keyword}: {what}")]
     BadValue { keyword: &'static str, what: String },
     #[error("field {field:?} has TYPE {type_char:?} with SIZE {size}: PCD knows I/U with size 1, 2, 4, 8 and F with size 4, 8")]

@@ -108,7 +108,7 @@ pub(crate) fn parse(bytes: &[u8], file: &str) -> Result<Header, PcdError> {
         let Ok(line) = std::str::from_utf8(raw) else {
             return Err(err(
                 line_no,
-                PcdErrorKind::Syntax(String::from_utf8_lossy(&raw[..raw.len().min(60)]).into()),
+                PcdErrorKind::NotText(String::from_utf8_lossy(&raw[..raw.len().min(60)]).into()),
             ));
         };
         let mut tokens = line.split_ascii_whitespace();
