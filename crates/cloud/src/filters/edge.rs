@@ -140,67 +140,66 @@ impl EdgeFilter {
     /// Fills `self.drop` for an organized `input`; returns the number of dropped pixels.
     fn mark(&mut self, input: &PointCloud) -> usize {
         let (w, h) = (input.width as usize, input.height as usize);
+        // Depths with a one-pixel NaN border, so every pixel has all 8 neighbours and the
+        // loops need no border cases (a NaN neighbour never counts).
+        let pw = w + 2;
         self.z.clear();
-        self.z.extend(
-            input
-                .points
-                .iter()
-                .map(|p| if is_finite(p) { p.z } else { f32::NAN }),
-        );
+        self.z.resize(pw * (h + 2), f32::NAN);
+        for (row, dst) in input
+            .points
+            .chunks_exact(w)
+            .zip(self.z.chunks_exact_mut(pw).skip(1))
+        {
+            for (d, p) in dst[1..=w].iter_mut().zip(row) {
+                *d = if is_finite(p) { p.z } else { f32::NAN };
+            }
+        }
         self.drop.clear();
         self.drop.resize(w * h, 0);
-        let EdgeFilterParams {
-            max_jump_abs_m: abs,
-            max_jump_rel: rel,
-            neighbourhood,
-            min_jumps,
-        } = self.params;
-        let eight = neighbourhood == Neighbourhood::Eight;
-        let min_jumps = min_jumps.max(1) as u32;
+        let p = &self.params;
+        let (abs, rel, min_jumps) = (p.max_jump_abs_m, p.max_jump_rel, p.min_jumps.max(1));
         let mut dropped = 0;
-        for v in 0..h {
-            let cur = &self.z[v * w..(v + 1) * w];
-            let up: &[f32] = if v > 0 {
-                &self.z[(v - 1) * w..v * w]
-            } else {
-                &[]
+        for (v, drop_row) in self.drop.chunks_exact_mut(w).enumerate() {
+            let rows = [
+                &self.z[v * pw..(v + 1) * pw],
+                &self.z[(v + 1) * pw..(v + 2) * pw],
+                &self.z[(v + 2) * pw..(v + 3) * pw],
+            ];
+            dropped += match p.neighbourhood {
+                Neighbourhood::Four => mark_row::<false>(rows, drop_row, abs, rel, min_jumps),
+                Neighbourhood::Eight => mark_row::<true>(rows, drop_row, abs, rel, min_jumps),
             };
-            let down: &[f32] = if v + 1 < h {
-                &self.z[(v + 1) * w..(v + 2) * w]
-            } else {
-                &[]
-            };
-            let drop_row = &mut self.drop[v * w..(v + 1) * w];
-            for u in 0..w {
-                let z = cur[u];
-                if z.is_nan() {
-                    continue;
-                }
-                let t = abs + rel * z;
-                // A comparison with NaN is false: missing neighbours never count.
-                let jump = |n: f32| ((z - n).abs() > t) as u32;
-                let at = |row: &[f32], i: usize| row.get(i).copied().unwrap_or(f32::NAN);
-                let mut jumps = jump(at(up, u)) + jump(at(down, u));
-                if u > 0 {
-                    jumps += jump(cur[u - 1]);
-                    if eight {
-                        jumps += jump(at(up, u - 1)) + jump(at(down, u - 1));
-                    }
-                }
-                if u + 1 < w {
-                    jumps += jump(cur[u + 1]);
-                    if eight {
-                        jumps += jump(at(up, u + 1)) + jump(at(down, u + 1));
-                    }
-                }
-                if jumps >= min_jumps {
-                    drop_row[u] = 1;
-                    dropped += 1;
-                }
-            }
         }
         dropped
     }
+}
+
+/// One image row: `rows` are the padded rows above, at and below it (`w + 2` values each).
+#[inline]
+fn mark_row<const EIGHT: bool>(
+    [up, cur, down]: [&[f32]; 3],
+    drop_row: &mut [u8],
+    abs: f32,
+    rel: f32,
+    min_jumps: u8,
+) -> usize {
+    let mut dropped = 0;
+    let windows = up.windows(3).zip(cur.windows(3)).zip(down.windows(3));
+    for (((a, c), b), d) in windows.zip(drop_row.iter_mut()) {
+        let z = c[1];
+        // A NaN pixel gives a NaN threshold and a NaN neighbour a NaN difference: both compare
+        // false, so neither counts, without a branch.
+        let t = abs + rel * z;
+        let jump = |n: f32| ((z - n).abs() > t) as u8;
+        let mut jumps = jump(c[0]) + jump(c[2]) + jump(a[1]) + jump(b[1]);
+        if EIGHT {
+            jumps += jump(a[0]) + jump(a[2]) + jump(b[0]) + jump(b[2]);
+        }
+        let bad = (jumps >= min_jumps) as u8;
+        *d = bad;
+        dropped += bad as usize;
+    }
+    dropped
 }
 
 #[cfg(test)]

@@ -95,7 +95,7 @@ impl VoxelGrid {
     /// PCL's voxel index of one coordinate: `floor(c * (1/leaf))` in f32.
     #[inline]
     fn axis_index(&self, c: f32) -> i64 {
-        (c * self.inv_leaf).floor() as i64
+        floor_to_i64(c * self.inv_leaf)
     }
 
     /// The voxel indices `(ix, iy, iz)` PCL assigns to `p` with this leaf.
@@ -130,8 +130,11 @@ impl VoxelGrid {
     }
 
     fn reset_table(&mut self, n_points: usize) {
-        // Sized for the worst case of one voxel per point up to a cap; grows when needed.
-        let want = (n_points.min(1 << 16) * 2).next_power_of_two().max(64);
+        // Sized from the previous call's voxel count (frames of a stream are alike): the
+        // smallest table that held it at <= 50 % load, so a steady stream never regrows; never
+        // more slots than about twice the points. Grows when needed.
+        let hint = self.voxels.len().max(16).min(n_points.max(16));
+        let want = (hint * 2).next_power_of_two();
         self.table_len = want;
         if self.slots.len() < want {
             self.slots.resize(want, EMPTY);
@@ -264,6 +267,16 @@ impl VoxelGrid {
     }
 }
 
+/// `v.floor() as i64` without a libm call (baseline x86-64 has no SSE4.1 `roundss`, and
+/// `floorf` per coordinate dominated the voxel grid's time). Truncate, then step down when the
+/// truncation went up (negative non-integers). Exact: below 2^24 the truncated value converts
+/// back exactly, above it every f32 is an integer. Saturates like `as` for huge values.
+#[inline]
+fn floor_to_i64(v: f32) -> i64 {
+    let t = v as i64;
+    t - ((t as f32) > v) as i64
+}
+
 fn centroid(a: &Accum) -> Point {
     let n = a.count as f64;
     Point::new(
@@ -344,6 +357,36 @@ mod tests {
         let mut vg = vg;
         vg.apply(&input, &mut out);
         assert_eq!(out.len(), 2);
+    }
+
+    #[test]
+    fn fast_floor_equals_floor() {
+        let mut v = -70000.0f32;
+        while v < 70000.0 {
+            for x in [
+                v,
+                f32::from_bits(v.to_bits() + 1),
+                f32::from_bits(v.to_bits() - 1),
+            ] {
+                assert_eq!(floor_to_i64(x), x.floor() as i64, "{x}");
+            }
+            v += 0.37;
+        }
+        for x in [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1e-30,
+            -1e-30,
+            16777217.0,
+            -16777216.0,
+            3e9,
+            -3e9,
+            1e30,
+        ] {
+            assert_eq!(floor_to_i64(x), x.floor() as i64, "{x}");
+        }
     }
 
     #[test]
