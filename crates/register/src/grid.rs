@@ -185,6 +185,46 @@ impl NearestGrid {
         (i != NONE).then_some(i)
     }
 
+    /// The nearest of the candidates of the 8 cells whose centres surround `p` (index and
+    /// squared distance to `p`). Much closer to the true nearest neighbour than the single
+    /// cell's candidate on thin structures (a shelf board's two faces), for 8 reads of
+    /// adjacent cells instead of one.
+    #[inline]
+    pub fn nearest_of_8(&self, p: &[f32; 3], points: &[[f32; 3]]) -> Option<(u32, f32)> {
+        let mut base = [0usize; 3];
+        let mut hi = [0usize; 3];
+        for a in 0..3 {
+            let f = (p[a] - self.origin[a]) * self.inv_cell - 0.5;
+            if !(f >= -1.0 && f < self.dims[a] as f32) {
+                return None;
+            }
+            // f in [-1, dims): the two cell layers around it, clamped to the grid.
+            let lo = f.floor();
+            base[a] = lo.max(0.0) as usize;
+            hi[a] = ((lo + 1.0) as usize).min(self.dims[a] - 1);
+        }
+        let mut best: Option<(u32, f32)> = None;
+        let mut last = NONE;
+        for z in [base[2], hi[2]] {
+            for y in [base[1], hi[1]] {
+                let row = self.dims[0] * (y + self.dims[1] * z);
+                for x in [base[0], hi[0]] {
+                    let i = self.nearest[row + x];
+                    if i == NONE || i == last {
+                        continue;
+                    }
+                    last = i;
+                    let q = points[i as usize];
+                    let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
+                    if best.is_none_or(|(_, b)| d2 < b) {
+                        best = Some((i, d2));
+                    }
+                }
+            }
+        }
+        best
+    }
+
     /// Cell edge actually used, m.
     pub fn cell(&self) -> f32 {
         self.cell

@@ -274,7 +274,7 @@ impl Icp {
             let at_final = gate <= final_gate;
             let point_to_point = p.point_to_point_above_m.is_some_and(|d| gate > d);
             let scale = (p.kernel_scale_ratio * gate).max(p.kernel_min_scale_m);
-            let mut acc = Normal::new(Rt::of(&t), gate, scale, p.kernel);
+            let mut acc = Normal::new(Rt::of(&t), gate, scale, p.kernel, p.range_weight_m);
             if at_final && p.full_resolution_at_final_gate {
                 for pt in source.points.iter().filter(|p| is_finite(p)) {
                     acc.add_plane(map, p.search, &[pt.x, pt.y, pt.z]);
@@ -404,6 +404,7 @@ struct Normal {
     gate2: f64,
     scale: f64,
     kernel: crate::params::RobustKernel,
+    range_weight_m: Option<f64>,
     h: Matrix6<f64>,
     g: Vector6,
     count: usize,
@@ -411,9 +412,16 @@ struct Normal {
 }
 
 impl Normal {
-    fn new(rt: Rt, gate: f64, scale: f64, kernel: crate::params::RobustKernel) -> Self {
+    fn new(
+        rt: Rt,
+        gate: f64,
+        scale: f64,
+        kernel: crate::params::RobustKernel,
+        range_weight_m: Option<f64>,
+    ) -> Self {
         Normal {
             rt,
+            range_weight_m,
             gate2: gate * gate,
             scale,
             kernel,
@@ -430,6 +438,16 @@ impl Normal {
             self.kernel.weight(r, self.scale)
         } else {
             1.0
+        }
+    }
+
+    /// `1 / (1 + (|s| / d0)^4)`: a structured-light camera's depth noise grows as range^2,
+    /// so its variance as range^4 (the source origin is taken as the sensor).
+    #[inline]
+    fn range_factor(&self, s: &Vector3<f64>) -> f64 {
+        match self.range_weight_m {
+            Some(d0) => 1.0 / (1.0 + (s.norm_squared() / (d0 * d0)).powi(2)),
+            None => 1.0,
         }
     }
 
@@ -456,8 +474,9 @@ impl Normal {
         }
         let n = v3(&map.normals[j]);
         let r = n.dot(&diff);
-        let w = self.weight(r);
-        self.push(&v3(s), &(self.rt.r.transpose() * n), r, w);
+        let sv = v3(s);
+        let w = self.weight(r) * self.range_factor(&sv);
+        self.push(&sv, &(self.rt.r.transpose() * n), r, w);
         self.count += 1;
         self.r2_sum += r * r;
     }

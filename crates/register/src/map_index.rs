@@ -48,6 +48,9 @@ pub struct NormalStats {
     pub not_planar: usize,
 }
 
+/// Neighbours per map point in the refinement graph.
+pub const GRAPH_K: usize = 8;
+
 /// The map in the MAP frame, f32 metres like the clouds. Non-finite map points are dropped.
 pub struct MapIndex {
     pub(crate) points: Vec<[f32; 3]>,
@@ -55,6 +58,9 @@ pub struct MapIndex {
     pub(crate) normal_ok: Vec<bool>,
     pub(crate) tree: ImmutableKdTree<f32, 3>,
     pub(crate) grid: Option<NearestGrid>,
+    /// Up to [`GRAPH_K`] nearest other map points of each point (padded with the point
+    /// itself): the graph the grid's approximate answer is refined on.
+    pub(crate) graph: Vec<[u32; GRAPH_K]>,
     stats: NormalStats,
     dropped_non_finite: usize,
 }
@@ -101,13 +107,26 @@ impl MapIndex {
         let mut normals = Vec::with_capacity(points.len());
         let mut normal_ok = Vec::with_capacity(points.len());
         let mut stats = NormalStats::default();
-        for p in &points {
+        let mut graph = Vec::with_capacity(points.len());
+        let k = NonZeroUsize::new(k.get().max(GRAPH_K + 1).min(points.len())).unwrap_or(k);
+        for (i, p) in points.iter().enumerate() {
             neigh.clear();
-            for nn in tree.nearest_n::<SquaredEuclidean>(p, k) {
-                if nn.distance <= r2 {
+            let mut links = [i as u32; GRAPH_K];
+            let mut nl = 0;
+            for (rank, nn) in tree
+                .nearest_n::<SquaredEuclidean>(p, k)
+                .into_iter()
+                .enumerate()
+            {
+                if rank < params.normal_neighbours && nn.distance <= r2 {
                     neigh.push(points[nn.item as usize]);
                 }
+                if nn.item as usize != i && nl < GRAPH_K {
+                    links[nl] = nn.item as u32;
+                    nl += 1;
+                }
             }
+            graph.push(links);
             let (n, q) = pca_normal(
                 &neigh,
                 params.min_normal_neighbours,
@@ -122,15 +141,12 @@ impl MapIndex {
             normals.push(n);
             normal_ok.push(q == NormalQuality::Good);
         }
-        // Point-to-plane wants a planar neighbour, so the grid indexes only points with a
-        // good normal (all points if none has one).
-        let grid = params.grid.and_then(|g| {
-            if stats.good > 0 {
-                NearestGrid::build(&points, |i| normal_ok[i], &g)
-            } else {
-                NearestGrid::build(&points, |_| true, &g)
-            }
-        });
+        // Every point is a site, as in the k-d tree: a source point whose nearest map point
+        // has no usable normal (an edge, a corner) is dropped by point-to-plane rather than
+        // matched to the nearest planar point, which may lie on the perpendicular face.
+        let grid = params
+            .grid
+            .and_then(|g| NearestGrid::build(&points, |_| true, &g));
         Ok(MapIndex {
             dropped_non_finite: map.len() - points.len(),
             points,
@@ -138,6 +154,7 @@ impl MapIndex {
             normal_ok,
             tree,
             grid,
+            graph,
             stats,
         })
     }
@@ -171,6 +188,32 @@ impl MapIndex {
 
     pub fn grid(&self) -> Option<&NearestGrid> {
         self.grid.as_ref()
+    }
+
+    /// Nearest map point by the grid, refined by greedy descent on the neighbour graph (move
+    /// to a neighbour while one is closer to `q`): (index, squared distance). Exact on
+    /// connected surfaces in practice, approximate in general; `None` without a grid, outside
+    /// it, or beyond its padding.
+    #[inline]
+    pub fn nearest_fast(&self, q: &[f32; 3]) -> Option<(usize, f32)> {
+        let (mut j, mut d2) = self.grid.as_ref()?.nearest_of_8(q, &self.points)?;
+        // Bounded: each step strictly decreases the distance; 16 steps cover ~16 map spacings.
+        for _ in 0..16 {
+            let mut moved = false;
+            for &n in &self.graph[j as usize] {
+                let p = self.points[n as usize];
+                let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                if d < d2 {
+                    d2 = d;
+                    j = n;
+                    moved = true;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        Some((j as usize, d2))
     }
 
     /// Exact nearest map point: (index, squared distance).

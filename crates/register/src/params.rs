@@ -127,6 +127,9 @@ pub struct IcpParams {
     /// the sample (accuracy: the sample's noise would otherwise bias the estimate).
     pub full_resolution_at_final_gate: bool,
     pub kernel: RobustKernel,
+    /// Point-to-plane weight `1 / (1 + (range / d0)^4)` with `d0` this value (m), the source
+    /// origin taken as the sensor: depth noise grows as range^2. `None` = equal weights.
+    pub range_weight_m: Option<f64>,
     /// Kernel scale = `max(kernel_min_scale_m, kernel_scale_ratio * current gate)`.
     pub kernel_scale_ratio: f64,
     pub kernel_min_scale_m: f64,
@@ -162,6 +165,7 @@ impl Default for IcpParams {
             point_to_point_above_m: None,
             full_resolution_at_final_gate: true,
             kernel: RobustKernel::GemanMcClure,
+            range_weight_m: Some(2.5),
             kernel_scale_ratio: 0.25,
             kernel_min_scale_m: 0.02,
             max_source_points: 1500,
@@ -196,6 +200,7 @@ impl IcpParams {
             point_to_point_above_m: None,
             full_resolution_at_final_gate: false,
             kernel: RobustKernel::L2,
+            range_weight_m: None,
             kernel_scale_ratio: 1.0,
             kernel_min_scale_m: 0.0,
             max_source_points: 0,
@@ -252,6 +257,7 @@ impl IcpParams {
             ("mse_absolute_epsilon", self.mse_absolute_epsilon),
             ("kernel_scale_ratio", self.kernel_scale_ratio),
             ("kernel_min_scale_m", self.kernel_min_scale_m),
+            ("range_weight_m", self.range_weight_m.unwrap_or(1.0)),
             (
                 "covariance.floor_rotation_rad",
                 self.covariance.floor_rotation_rad,
