@@ -172,6 +172,35 @@ fn bad_inputs_are_named() {
         "{err}"
     );
 
+    let nowhere = dir.path().join("no_such_dir").join("eval.svg");
+    let err = stderr_failed(&maploc(&[
+        "--gt",
+        &gt,
+        "--est",
+        &est,
+        "--plot",
+        nowhere.to_str().unwrap(),
+    ]));
+    assert!(
+        err.contains("cannot write the plot to") && err.contains("no_such_dir"),
+        "{err}"
+    );
+
+    let err = stderr_failed(&maploc(&[
+        "--gt",
+        &gt,
+        "--est",
+        &est,
+        "--plot",
+        dir.path().join("p.svg").to_str().unwrap(),
+        "--map",
+        missing.to_str().unwrap(),
+    ]));
+    assert!(
+        err.contains("cannot read the map for the plot") && err.contains("absent.txt"),
+        "{err}"
+    );
+
     let err = stderr_failed(&maploc(&["--gt", &gt, "--est", &est, "--delta-t=-1"]));
     assert!(err.contains("--delta-t must be a non-negative"), "{err}");
 }
