@@ -43,6 +43,9 @@ pub struct MovingAverage {
     n: usize,
     len: usize,
     next: usize,
+    /// Running sum of the samples held; re-summed from the buffer each time the ring wraps so
+    /// add/subtract rounding cannot accumulate over a long flight.
+    sum: Vector3<f64>,
 }
 
 impl MovingAverage {
@@ -58,6 +61,7 @@ impl MovingAverage {
             n,
             len: 0,
             next: 0,
+            sum: Vector3::zeros(),
         })
     }
 
@@ -77,24 +81,34 @@ impl MovingAverage {
     pub fn reset(&mut self) {
         self.len = 0;
         self.next = 0;
+        self.sum = Vector3::zeros();
     }
 
     /// Adds a sample and returns the mean of the last `min(pushed, n)` samples.
     pub fn push(&mut self, v: Vector3<f64>) -> Vector3<f64> {
+        if self.len == self.n {
+            self.sum -= self.buf[self.next];
+        } else {
+            self.len += 1;
+        }
         self.buf[self.next] = v;
-        self.next = (self.next + 1) % self.n;
-        self.len = (self.len + 1).min(self.n);
+        self.sum += v;
+        self.next += 1;
+        if self.next == self.n {
+            self.next = 0;
+            self.sum = self.buf[..self.len]
+                .iter()
+                .fold(Vector3::zeros(), |a, b| a + b);
+        }
         self.mean()
     }
 
-    /// Mean of the samples held (zero when empty). Summed afresh each time (at most 50 terms)
-    /// so no running-sum rounding error accumulates over a long flight.
+    /// Mean of the samples held (zero when empty).
     pub fn mean(&self) -> Vector3<f64> {
         if self.len == 0 {
             return Vector3::zeros();
         }
-        let sum: Vector3<f64> = self.buf[..self.len].iter().sum();
-        sum / self.len as f64
+        self.sum / self.len as f64
     }
 }
 
@@ -331,6 +345,24 @@ mod tests {
             m.push(Vector3::new(1.0, 2.0, 3.0)),
             Vector3::new(1.0, 2.0, 3.0)
         );
+    }
+
+    #[test]
+    fn moving_average_matches_a_direct_mean_over_a_long_run() {
+        let mut m = MovingAverage::new(7).unwrap();
+        let xs: Vec<Vector3<f64>> = (0..10_000)
+            .map(|i| Vector3::new((i as f64 * 0.37).sin() * 1e3, i as f64 * 1e-3, 9.81))
+            .collect();
+        for (i, x) in xs.iter().enumerate() {
+            let got = m.push(*x);
+            let lo = i.saturating_sub(6);
+            let want: Vector3<f64> =
+                xs[lo..=i].iter().fold(Vector3::zeros(), |a, b| a + b) / (i - lo + 1) as f64;
+            assert!(
+                (got - want).norm() < 1e-9,
+                "sample {i}: {got:?} vs {want:?}"
+            );
+        }
     }
 
     #[test]
