@@ -4,3 +4,4 @@ mod binary;
 mod pcl_oracle;
 mod map_prepare;
 mod eval_cli;
+mod simulate_cli;
