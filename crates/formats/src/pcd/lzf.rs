@@ -89,12 +89,14 @@ pub fn decompress(input: &[u8], size: usize, out: &mut Vec<u8>) -> Result<(), Lz
                 return Err(LzfError::OutputOverflow { at, size });
             }
             let start = op - distance;
-            if distance >= len {
+            if distance >= len && len > 32 {
                 out.copy_within(start..start + len, op);
             } else {
-                // Overlapping: the reference repeats bytes it is producing (runs).
+                // Short (most references: cheaper than a memmove call) or overlapping (the
+                // reference repeats bytes it is producing): byte by byte, in order.
+                let window = &mut out[start..op + len];
                 for k in 0..len {
-                    out[op + k] = out[start + k];
+                    window[distance + k] = window[k];
                 }
             }
             op += len;
