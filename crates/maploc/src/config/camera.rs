@@ -179,24 +179,29 @@ mod tests {
 
     #[test]
     fn invalid_values_name_the_key() {
-        let mut c = CameraConfig::default();
-        c.t_imu_cam.rotation[2] = [0.0, -1.0, 1.0]; // the thesis text's typo
-        assert!(c
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("[camera.t_imu_cam].rotation"));
-        let mut c = CameraConfig::default();
-        c.depth_range.max_m = 0.5;
-        assert!(c
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("[camera.depth_range]"));
-        let c = CameraConfig {
-            fx: 0.0,
-            ..CameraConfig::default()
-        };
-        assert!(c.validate().unwrap_err().to_string().contains("fx"));
+        let cases: [(fn(&mut CameraConfig), &str); 9] = [
+            (
+                |c| c.t_imu_cam.rotation[2] = [0.0, -1.0, 1.0],
+                "[camera.t_imu_cam].rotation",
+            ), // the thesis text's typo
+            (
+                |c| c.t_imu_cam.translation_m[0] = f64::NAN,
+                "[camera.t_imu_cam].translation_m",
+            ),
+            (|c| c.depth_range.max_m = 0.5, "[camera.depth_range]"),
+            (|c| c.fx = 0.0, "[camera] fx"),
+            (|c| c.fy = f64::INFINITY, "[camera] fy"),
+            (|c| c.cy = f64::NAN, "[camera] cy"),
+            (|c| c.width = 0, "[camera] width"),
+            (|c| c.depth_scale_m = -0.001, "[camera] depth_scale_m"),
+            (|c| c.time_offset = f64::NAN, "[camera] time_offset"),
+        ];
+        for (break_it, key) in cases {
+            let mut c = CameraConfig::default();
+            break_it(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e} lacks {key}");
+        }
+        assert!(CameraConfig::default().validate().is_ok());
     }
 }
