@@ -179,7 +179,8 @@ mod tests {
 
     #[test]
     fn invalid_values_name_the_key() {
-        let cases: [(fn(&mut CameraConfig), &str); 9] = [
+        type Breaker = fn(&mut CameraConfig);
+        let cases: [(Breaker, &str); 9] = [
             (
                 |c| c.t_imu_cam.rotation[2] = [0.0, -1.0, 1.0],
                 "[camera.t_imu_cam].rotation",
