@@ -31,6 +31,8 @@ pub struct CloudSide<F: FrameFilter, R: Registrar> {
     source: PointCloud,
     coarse: PointCloud,
     starts: Vec<Start>,
+    /// Next grid start while acquiring (walks the grid over successive frames).
+    cursor: usize,
     ranked: Vec<(f64, Registration)>,
 }
 
@@ -47,10 +49,15 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         let mut starts = Vec::new();
         let (ny, nt) = (ra.yaw_steps as i32, ra.translation_steps as i32);
         for iy in -ny..=ny {
+            let yaw = iy as f64 * ra.yaw_step;
+            // +-180 deg are the same start.
+            if yaw.abs() > std::f64::consts::PI + 1e-9 || yaw <= -std::f64::consts::PI + 1e-9 {
+                continue;
+            }
             for ia in -nt..=nt {
                 for ib in -nt..=nt {
                     starts.push(Start {
-                        yaw: iy as f64 * ra.yaw_step,
+                        yaw,
                         a: ia as f64 * ra.translation_step,
                         b: ib as f64 * ra.translation_step,
                     });
@@ -72,6 +79,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             source: PointCloud::with_capacity(320 * 240),
             coarse: PointCloud::with_capacity(ra.coarse_points + 1),
             ranked: Vec::with_capacity(starts.len()),
+            cursor: 0,
             starts,
         })
     }
@@ -169,6 +177,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         let reg = if acquisition {
             self.acquire(&predicted.t_map_imu, &mut c.starts)
         } else {
+            self.cursor = 0;
             c.starts = 1;
             self.registrar
                 .align(&self.source, &predicted.t_map_imu, Effort::Full)
@@ -207,7 +216,10 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         let e1 = up.cross(&helper).normalize();
         let e2 = up.cross(&e1);
         self.ranked.clear();
-        for s in &self.starts {
+        let n = self.starts.len();
+        let take = ra.max_starts_per_frame.clamp(1, n.max(1));
+        for k in 0..take.min(n) {
+            let s = &self.starts[(self.cursor + k) % n];
             let rot = UnitQuaternion::from_axis_angle(&self.up, s.yaw) * predicted.rotation;
             let pos = predicted.translation.vector + e1 * s.a + e2 * s.b;
             let guess = Pose::from_parts(Translation3::from(pos), rot);
@@ -218,6 +230,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 }
             }
         }
+        self.cursor = (self.cursor + take) % n.max(1);
         self.ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
         let mut best: Option<(f64, Registration)> = None;
         for i in 0..self.ranked.len().min(ra.refine_best.max(1)) {

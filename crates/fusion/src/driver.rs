@@ -90,6 +90,8 @@ pub struct FrameLog {
     pub inlier_rmse: Option<f64>,
     pub degenerate_dims: u8,
     pub weakest_direction: Option<[f64; 6]>,
+    /// 1-sigma of the fix along its weakest direction (metres, rotation scaled by 1 m).
+    pub weakest_sigma: Option<f64>,
     /// Wall time of prepare + register for this frame, ms.
     pub processing_ms: f64,
 }
@@ -305,6 +307,10 @@ fn log(f: &InFlight, v: Verdict, state: TrackingState) -> FrameLog {
         inlier_rmse: r.map(|r| r.inlier_rmse),
         degenerate_dims: c.measurement.map(|m| m.degenerate_dims).unwrap_or(0),
         weakest_direction: c.measurement.map(|m| m.weakest_direction),
+        weakest_sigma: c.measurement.map(|m| {
+            let w = nalgebra::Vector6::from_column_slice(&m.weakest_direction);
+            (w.transpose() * m.covariance * w)[(0, 0)].max(0.0).sqrt()
+        }),
         processing_ms: f.processing_ns as f64 * 1e-6,
     }
 }

@@ -187,8 +187,12 @@ fn inject(x: &mut Nominal, dx: &SMatrix<f64, N, 1>) {
 }
 
 /// Resets the pose to a measurement (re-acquisition): pose covariance := the measurement's,
-/// pose/other cross terms cleared, velocity uncertainty raised to at least `sigma_v`.
+/// pose/other cross terms cleared, velocity uncertainty raised to at least `sigma_v`. The
+/// velocity keeps its body-frame value (a kidnapped rig keeps moving the way its IMU says),
+/// so it turns with the orientation jump.
 pub fn reset_pose(f: &mut Filter, meas: &Pose, r: &Covariance6, sigma_v: f64) {
+    let turn = meas.rotation * f.x.q.inverse();
+    f.x.v = turn * f.x.v;
     f.x.p = meas.translation.vector;
     f.x.q = meas.rotation;
     let rot = meas.rotation.to_rotation_matrix().into_inner();

@@ -75,6 +75,10 @@ pub struct ImuSide {
     last_fix_t: Option<MonoTime>,
     thesis_cov: Covariance6,
     stats: FixStats,
+    /// Learnt scale of the fix covariances (covariance matching), and the running mean of
+    /// NIS per degree of freedom it is driven by.
+    r_scale: f64,
+    nis_mean: f64,
 }
 
 /// Gravity in MAP: configured, or `-R_origin * mean(specific force at rest)` scaled to the
@@ -176,6 +180,8 @@ impl ImuSide {
             last_fix_t: None,
             thesis_cov,
             stats: FixStats::default(),
+            r_scale: 1.0,
+            nis_mean: 1.0,
         })
     }
 
@@ -193,6 +199,25 @@ impl ImuSide {
 
     pub fn mode(&self) -> Mode {
         self.params.mode
+    }
+
+    /// The learnt fix-covariance scale (1 when `measurement.adaptive` is off).
+    pub fn measurement_scale(&self) -> f64 {
+        self.r_scale
+    }
+
+    /// Covariance matching: the mean NIS per dof of accepted fixes should be 1; nudge the
+    /// scale towards it (square root: the NIS responds to the scale only partly, through
+    /// the measurement's share of the innovation covariance).
+    fn adapt(&mut self, nis: f64, dof: usize) {
+        let m = &self.params.measurement;
+        if !m.adaptive || dof == 0 {
+            return;
+        }
+        let a = 1.0 / m.adaptive_window.max(1.0);
+        self.nis_mean += a * (nis / dof as f64 - self.nis_mean);
+        let target = (self.r_scale * self.nis_mean.sqrt()).clamp(m.adaptive_min, m.adaptive_max);
+        self.r_scale += a * (target - self.r_scale);
     }
 
     /// One IMU sample. Uses the recorded orientation (FIX_R_IMU) in thesis mode only; the
@@ -360,7 +385,9 @@ impl ImuSide {
             return Verdict::Rejected(RejectReason::Stale);
         }
         let lost = self.state == TrackingState::Lost;
-        match &mut self.est {
+        let r_meas = m.covariance * self.r_scale;
+        let mut learnt: Option<(f64, usize)> = None;
+        let verdict = match &mut self.est {
             Estimator::Thesis(th) => {
                 th.apply_fix(c.t_capture, &m.t_map_imu);
                 self.stats.accepted += 1;
@@ -380,11 +407,11 @@ impl ImuSide {
                     (e.f, None)
                 };
                 let verdict = if c.acquisition && lost {
-                    eskf::reset_pose(&mut f, &m.t_map_imu, &m.covariance, 0.5);
+                    eskf::reset_pose(&mut f, &m.t_map_imu, &r_meas, 0.5);
                     self.stats.reacquired += 1;
                     Verdict::Reacquired
                 } else {
-                    let Some(inn) = eskf::innovation(&f, &m.t_map_imu, &m.covariance) else {
+                    let Some(inn) = eskf::innovation(&f, &m.t_map_imu, &r_meas) else {
                         return Verdict::Rejected(RejectReason::RegistrationFailed);
                     };
                     let dof = 6usize.saturating_sub(m.degenerate_dims as usize);
@@ -396,9 +423,10 @@ impl ImuSide {
                     if inn.nis > gate {
                         return Verdict::Rejected(RejectReason::Innovation { nis: inn.nis, gate });
                     }
-                    if !eskf::correct(&e.model, &mut f, &inn, &m.covariance) {
+                    if !eskf::correct(&e.model, &mut f, &inn, &r_meas) {
                         return Verdict::Rejected(RejectReason::RegistrationFailed);
                     }
+                    learnt = Some((inn.nis, dof));
                     if m.degenerate_dims > 0 {
                         self.stats.accepted_partial += 1;
                         Verdict::AcceptedPartial {
@@ -416,7 +444,11 @@ impl ImuSide {
                 }
                 verdict
             }
+        };
+        if let Some((nis, dof)) = learnt {
+            self.adapt(nis, dof);
         }
+        verdict
     }
 }
 

@@ -2,8 +2,9 @@
 //!
 //! The registration's information matrix `J^T J / s^2` (right perturbation, rotation then
 //! translation) is eigen-decomposed after scaling rotation by a lever arm so both blocks are
-//! in m^-2. Directions whose eigenvalue is below `degeneracy_ratio * max` are degenerate: they
-//! get a huge variance so the fix does not act along them (and the state reports DEGRADED).
+//! in m^-2. Directions whose inflated variance `inflation / eigenvalue` exceeds
+//! `degenerate_sigma_m^2` are degenerate (absolute, not relative: a room seen from one side has
+//! weaker directions that are still pinned to millimetres): they get a huge variance so the fix does not act along them (and the state reports DEGRADED).
 //! The others get `inflation / eigenvalue`, and a floor is added to every direction.
 
 use nalgebra::{Matrix6, SymmetricEigen};
@@ -28,7 +29,7 @@ pub fn measurement(r: &Registration, p: &MeasurementParams) -> Measurement {
     let mut weakest = [0.0; 6];
     if usable {
         let eig = SymmetricEigen::new((info_scaled + info_scaled.transpose()) * 0.5);
-        let max = eig.eigenvalues.max().max(1e-300);
+        let limit = p.degenerate_sigma_m.powi(2);
         let (mut imin, mut vmin) = (0, f64::INFINITY);
         for i in 0..6 {
             let l = eig.eigenvalues[i];
@@ -38,7 +39,7 @@ pub fn measurement(r: &Registration, p: &MeasurementParams) -> Measurement {
                 imin = i;
             }
             // Covariance in scaled coords is sum v v^T / l; back to original: D v v^T D.
-            let var = if l < p.degeneracy_ratio * max || l <= 0.0 {
+            let var = if l <= 0.0 || p.covariance_inflation / l > limit {
                 degenerate += 1;
                 p.degenerate_variance
             } else {

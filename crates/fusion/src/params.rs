@@ -191,24 +191,39 @@ pub struct MeasurementParams {
     /// Floor 1-sigma added to every fix: rotation (rad) and translation (m).
     pub floor_sigma_rotation: f64,
     pub floor_sigma_translation: f64,
-    /// A direction is degenerate when its information eigenvalue is below this fraction of the
-    /// largest one (after scaling rotation by `degeneracy_lever_m`).
-    pub degeneracy_ratio: f64,
+    /// A direction is degenerate when its 1-sigma (after inflation, rotation scaled by
+    /// `degeneracy_lever_m` into metres) exceeds this: the geometry does not pin it.
+    pub degenerate_sigma_m: f64,
     /// Lever arm, metres, that makes rotation and translation information comparable.
     pub degeneracy_lever_m: f64,
     /// Variance given to degenerate directions so the fix does not act along them.
     pub degenerate_variance: f64,
+    /// Covariance matching: scale every fix covariance by a factor learnt from the innovations
+    /// (mean NIS per degree of freedom over about `adaptive_window` fixes -> 1), so the
+    /// reported covariance stays honest when the registration's own estimate is off. Off by
+    /// default: on the simulator the fix errors are correlated from frame to frame (the same
+    /// map and geometry), the innovations stay small while the errors do not, and matching
+    /// the innovations then makes the covariance over-confident (position NEES 9 vs 3).
+    pub adaptive: bool,
+    pub adaptive_window: f64,
+    /// Bounds of the learnt factor.
+    pub adaptive_min: f64,
+    pub adaptive_max: f64,
 }
 
 impl Default for MeasurementParams {
     fn default() -> Self {
         MeasurementParams {
-            covariance_inflation: 20.0,
-            floor_sigma_rotation: 0.15f64.to_radians(),
-            floor_sigma_translation: 0.003,
-            degeneracy_ratio: 0.01,
+            covariance_inflation: 25.0,
+            floor_sigma_rotation: 0.3f64.to_radians(),
+            floor_sigma_translation: 0.005,
+            degenerate_sigma_m: 0.012,
             degeneracy_lever_m: 1.0,
             degenerate_variance: 1.0e4,
+            adaptive: false,
+            adaptive_window: 30.0,
+            adaptive_min: 0.1,
+            adaptive_max: 10.0,
         }
     }
 }
@@ -259,12 +274,15 @@ pub struct ReacquireParams {
     /// Acquire instead of track while the predicted position / rotation 1-sigma exceeds these.
     pub trigger_sigma_position: f64,
     pub trigger_sigma_rotation: f64,
-    /// Yaw offsets (about gravity) tried: +-steps * step, radians.
+    /// Yaw offsets (about gravity) tried: +-steps * step, radians (clipped to +-180 deg).
     pub yaw_step: f64,
     pub yaw_steps: u32,
     /// Translation offsets tried in the plane normal to gravity: +-steps * step, metres.
     pub translation_step: f64,
     pub translation_steps: u32,
+    /// Starts tried per frame; the grid (nearest offsets first) is walked over successive
+    /// frames while acquiring, so a wide search fits the frame budget.
+    pub max_starts_per_frame: usize,
     /// Source points used by the coarse stage, and how many coarse winners are refined.
     pub coarse_points: usize,
     pub refine_best: usize,
@@ -279,14 +297,15 @@ impl Default for ReacquireParams {
             enabled: true,
             trigger_sigma_position: 0.2,
             trigger_sigma_rotation: 10f64.to_radians(),
-            yaw_step: 25f64.to_radians(),
-            yaw_steps: 2,
+            yaw_step: 30f64.to_radians(),
+            yaw_steps: 6,
             translation_step: 0.3,
-            translation_steps: 2,
+            translation_steps: 6,
+            max_starts_per_frame: 100,
             coarse_points: 400,
             refine_best: 3,
-            min_inlier_ratio: 0.75,
-            max_inlier_rmse: 0.03,
+            min_inlier_ratio: 0.9,
+            max_inlier_rmse: 0.015,
         }
     }
 }

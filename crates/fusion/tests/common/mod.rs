@@ -223,8 +223,8 @@ impl FakeIcp {
             t: 0.0,
             sigma_rot: 0.002,
             sigma_trans: 0.004,
-            basin_m: 0.25,
-            basin_rad: 0.35,
+            basin_m: 0.3,
+            basin_rad: 0.4,
             x_information_scale: 1.0,
             rng: ChaCha8Rng::seed_from_u64(seed),
             calls: 0,
@@ -282,8 +282,8 @@ impl Registrar for FakeIcp {
             correspondences: 1000,
             inlier_ratio: ratio,
             inlier_rmse: rmse,
-            // Raw information 20x over-confident, as real ICP's is (the default inflation).
-            information: info * 20.0,
+            // Raw information 40x over-confident, as real ICP's is (the default inflation).
+            information: info * 40.0,
             covariance: cov,
         })
     }

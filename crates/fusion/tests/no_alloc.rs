@@ -1,0 +1,80 @@
+//! Steady state allocates nothing: per IMU sample (propagation, history) and per frame
+//! (prepare, registration, gates, delayed correction with re-propagation). A counting global
+//! allocator, so this is its own test binary.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use common::*;
+use maploc_fusion::{Init, Localizer, LocalizerParams};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn steady_state_imu_and_frame_steps_do_not_allocate() {
+    let f = Flight::figure_eight();
+    let seq = sequence(&f, 3.0, 250.0, 30.0, &Noise::default(), 31);
+    let init = Init {
+        origin: seq.origin,
+        rest: &seq.calibration,
+        fallback_rest: &[],
+    };
+    let mut loc = Localizer::new(
+        &LocalizerParams::default(),
+        &init,
+        PassThrough,
+        FakeIcp::new(f, 32),
+    )
+    .unwrap();
+    // 100 ms latency: every correction lands in the past and re-propagates ~25 samples.
+    let lag = 25;
+    let mut frames = seq.frames.iter().peekable();
+    let mut pending = std::collections::VecDeque::with_capacity(16);
+    let mut counted = (0usize, 0usize); // (allocations in steady state, steps counted)
+    for (k, r) in seq.imu.iter().enumerate() {
+        let steady = k > seq.imu.len() / 2;
+        let before = ALLOCS.load(Ordering::Relaxed);
+        while frames.peek().is_some_and(|fr| fr.t <= r.sample.t) {
+            let c = loc.on_frame(frames.next().unwrap());
+            pending.push_back((k + lag, c));
+        }
+        while pending.front().is_some_and(|(due, _)| *due <= k) {
+            let (_, c) = pending.pop_front().unwrap();
+            assert!(loc.apply_correction(&c).verdict.is_accepted());
+        }
+        loc.on_imu(r);
+        if steady {
+            counted.0 += ALLOCS.load(Ordering::Relaxed) - before;
+            counted.1 += 1;
+        }
+    }
+    assert!(counted.1 > 300);
+    assert_eq!(
+        counted.0, 0,
+        "allocations in {} steady-state steps",
+        counted.1
+    );
+}
