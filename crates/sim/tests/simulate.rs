@@ -112,7 +112,9 @@ fn exact_frames_lie_on_the_map_through_true_pose_and_extrinsic() {
             p99 < 0.0072 && worst < 0.012,
             "frame {f}: p99 {p99}, worst {worst}"
         );
-        assert!(median(d) < 0.005);
+        let m = median(d);
+        eprintln!("frame {f}: exact median point-to-map {:.2} mm", m * 1e3);
+        assert!(m < 0.005);
     }
 }
 
@@ -139,8 +141,15 @@ fn noisy_frames_lie_on_the_map_within_the_noise_model() {
         let n = &cfg.camera.noise;
         let sigma = n.sigma_coeff * z * z;
         let quant = n.disparity_step_px * z * z / n.focal_baseline_px_m / 12f64.sqrt();
-        let bound = 0.005 + (sigma * sigma + quant * quant).sqrt();
+        // Median |N(0, s)| is 0.674 s; the distance to the surface is at most the error along
+        // the ray.
+        let bound = 0.005 + 0.8 * (sigma * sigma + quant * quant).sqrt();
         let m = median(d);
+        eprintln!(
+            "frame {f}: median point-to-map {:.2} mm at median z {z:.2} m (bound {:.2} mm)",
+            m * 1e3,
+            bound * 1e3
+        );
         assert!(m < bound, "frame {f}: median {m} at z {z} above {bound}");
         assert!(
             m > 0.0015,
@@ -566,4 +575,48 @@ fn madgwick_orientation_tracks_the_true_attitude_in_enu() {
     cfg.imu.madgwick.beta = 0.1;
     let (at_rest, worst) = madgwick_errors(&cfg);
     assert!(at_rest < 1.0 && worst < 1.5, "hover: {at_rest} {worst}");
+}
+
+#[test]
+fn frames_use_the_configured_intrinsics() {
+    let mut cfg = SimConfig::small(TrajectoryKind::Hover, 0.2);
+    cfg.camera.noise = DepthNoise::off();
+    cfg.map.spacing_m = 0.2;
+    let k = maploc_geom::Intrinsics {
+        fx: 150.0,
+        fy: 140.0,
+        cx: 83.0,
+        cy: 57.5,
+    };
+    cfg.camera.intrinsics = Some(k);
+    let out = simulate(&cfg).unwrap();
+    let c = &out.sequence.frames[0].cloud;
+    let mut n = 0;
+    for v in 0..c.height {
+        for u in 0..c.width {
+            let p = c.at(u, v);
+            if is_finite(p) {
+                let (pu, pv) = (
+                    k.fx * p.x as f64 / p.z as f64 + k.cx,
+                    k.fy * p.y as f64 / p.z as f64 + k.cy,
+                );
+                assert!(
+                    (pu - u as f64).abs() < 1e-3 && (pv - v as f64).abs() < 1e-3,
+                    "({u}, {v}) -> ({pu}, {pv})"
+                );
+                n += 1;
+            }
+        }
+    }
+    assert!(n > 1000);
+    // Without an override the Xtion's VGA intrinsics are scaled to the resolution.
+    let d = SimConfig::small(TrajectoryKind::Hover, 0.2)
+        .camera
+        .intrinsics();
+    let vga = maploc_geom::Intrinsics::xtion_vga();
+    assert!(
+        (d.fx - vga.fx / 4.0).abs() < 1e-12
+            && (d.cx - 80.0).abs() < 1e-12
+            && (d.cy - 60.0).abs() < 1e-12
+    );
 }
