@@ -134,6 +134,19 @@ fn ahrs_errors_name_file_and_line() {
     let out = tmp.path().join("out.txt");
     let err = failed(&maploc(&["ahrs", s(&input), s(&out), "--no-mag"]));
     assert!(err.contains("in.txt:3: expected 12 columns"), "{err}");
+    // The same torn line without its newline is the thesis recorder's last entry: dropped.
+    std::fs::write(
+        &input,
+        "imu_1 0 0 0 0 1 0 0 0 0 0 9.8\nimu_2 4 0 0 0 1 0 0 0 0 0 9.8\nimu_3 8 0 0 0 1 0 0",
+    )
+    .unwrap();
+    let run = maploc(&["ahrs", s(&input), s(&out), "--no-mag"]);
+    assert!(ok(&run).contains("wrote 2 records"));
+    let warn = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        warn.contains("in.txt:3: unterminated last line dropped"),
+        "{warn}"
+    );
     // A thesis file without magnetometer columns cannot initialise a MARG filter.
     std::fs::write(&input, "imu_1 0 0 0 0 1 0 0 0 0 0 9.8\n").unwrap();
     let err = failed(&maploc(&["ahrs", s(&input), s(&out)]));

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use clap::Args;
 use maploc_formats::broad_csv::{is_broad_header, read_broad_csv};
-use maploc_formats::sequence::{read_imu_file, write_imu_file};
+use maploc_formats::sequence::{read_imu_file_with_warnings, write_imu_file};
 use maploc_geom::{ImuRecord, ImuSample};
 use maploc_imu::{Madgwick, MadgwickParams};
 
@@ -64,7 +64,13 @@ fn read_samples(path: &Path) -> anyhow::Result<(InputKind, Vec<ImuSample>)> {
     let kind = detect(path)?;
     let samples = match kind {
         InputKind::Broad => read_broad_csv(path)?.samples,
-        InputKind::Thesis => read_imu_file(path)?.into_iter().map(|r| r.sample).collect(),
+        InputKind::Thesis => {
+            let (records, warnings) = read_imu_file_with_warnings(path)?;
+            for w in warnings {
+                eprintln!("warning: {w}");
+            }
+            records.into_iter().map(|r| r.sample).collect()
+        }
     };
     Ok((kind, samples))
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Args;
-use maploc_formats::sequence::{read_calibration, read_imu_file};
+use maploc_formats::sequence::{read_calibration, read_imu_file_with_warnings};
 use maploc_geom::{ImuRecord, ImuSample};
 use maploc_imu::calibration::{mean_accel, rest_calibration, ImuCalibration};
 use nalgebra::Vector3;
@@ -52,23 +52,26 @@ fn read_rest(path: &Path) -> anyhow::Result<(Vec<ImuRecord>, PathBuf)> {
         }
         Ok((records, path.join("imu_calibration.txt")))
     } else {
-        let records = read_imu_file(path)
+        let (records, warnings) = read_imu_file_with_warnings(path)
             .with_context(|| format!("reading the rest recording {}", path.display()))?;
+        for w in warnings {
+            eprintln!("warning: {w}");
+        }
         Ok((records, path.to_owned()))
     }
 }
 
 fn six_mean(path: &Path, what: &'static str) -> anyhow::Result<Vector3<f64>> {
-    let samples: Vec<ImuSample> = read_imu_file(path)
-        .with_context(|| {
-            format!(
-                "reading the six-position recording ({what}) {}",
-                path.display()
-            )
-        })?
-        .into_iter()
-        .map(|r| r.sample)
-        .collect();
+    let (records, warnings) = read_imu_file_with_warnings(path).with_context(|| {
+        format!(
+            "reading the six-position recording ({what}) {}",
+            path.display()
+        )
+    })?;
+    for w in warnings {
+        eprintln!("warning: {w}");
+    }
+    let samples: Vec<ImuSample> = records.into_iter().map(|r| r.sample).collect();
     mean_accel(&samples, what).with_context(|| path.display().to_string())
 }
 
