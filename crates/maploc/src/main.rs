@@ -24,8 +24,6 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Trajectory error (ATE, RPE) of an estimate against ground truth, TUM files; as evo.
-    Eval(cmd::eval::EvalArgs),
     /// Prior-map tools.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
@@ -41,13 +39,14 @@ enum Command {
     Demo(cmd::demo::DemoArgs),
     /// Per-stage timings on a simulated frame and map, to size a companion computer.
     Bench(cmd::bench::BenchArgs),
+    /// What is plugged in (Xtion, PhidgetSpatial), and whether this user may open it.
+    Devices(cmd::devices::DevicesArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let result = match cli.command {
-        Command::Eval(a) => cmd::eval::run(a),
         Command::Map(c) => cmd::map::run(c),
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Ahrs(a) => cmd::ahrs::run(a),
@@ -55,6 +54,7 @@ fn main() -> std::process::ExitCode {
         Command::Replay(a) => cmd::replay::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Devices(a) => cmd::devices::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -4,7 +4,7 @@ pub mod map;
 pub mod simulate;
 pub mod ahrs;
 pub mod calibrate;
-pub mod eval;
 pub mod replay;
 pub mod demo;
 pub mod bench;
+pub mod devices;
