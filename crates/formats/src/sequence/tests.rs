@@ -142,6 +142,27 @@ fn writer_refuses_nan_records_before_writing_them() {
     r.sample.mag = Some(Vector3::new(f64::NAN, 0.0, 0.0));
     let e = w.append_imu(&r).unwrap_err().to_string();
     assert!(e.contains("imus_data.txt") && e.contains("record 0"), "{e}");
+    // Out of time order, per stream.
+    let r = record(10_000, 1.0, false);
+    w.append_imu(&r).unwrap();
+    let e = w
+        .append_imu(&record(9_000, 1.0, false))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("imus_data.txt") && e.contains("time order"),
+        "{e}"
+    );
+    let f = |t_us| CloudFrame {
+        t: MonoTime::from_micros(t_us),
+        cloud: cloud(0.0),
+    };
+    w.append_frame(&f(5_000)).unwrap();
+    let e = w.append_frame(&f(4_000)).unwrap_err().to_string();
+    assert!(
+        e.contains("clouds_data.txt") && e.contains("time order"),
+        "{e}"
+    );
 }
 
 // --- the thesis' own files -------------------------------------------------------------------

@@ -107,6 +107,9 @@ pub struct SequenceWriter {
     line: String,
     /// PCD files renamed into `clouds/` since the directory was last synced.
     clouds_unsynced: bool,
+    /// Stamps of the last frame and IMU record appended (the reader rejects time going back).
+    last_frame_t: Option<MonoTime>,
+    last_imu_t: Option<MonoTime>,
 }
 
 impl SequenceWriter {
@@ -138,6 +141,8 @@ impl SequenceWriter {
             encoding: Encoding::BinaryCompressed,
             line: String::with_capacity(256),
             clouds_unsynced: false,
+            last_frame_t: None,
+            last_imu_t: None,
         })
     }
 
@@ -169,6 +174,7 @@ impl SequenceWriter {
 
     /// Writes the frame's cloud as `clouds/cloud_<k>.pcd` and appends its index line.
     pub fn append_frame(&mut self, frame: &CloudFrame) -> Result<(), SequenceError> {
+        check_order(&self.dir.join(files::CLOUDS), self.last_frame_t, frame.t)?;
         let k = self.frames + 1;
         let name = format!("cloud_{k}.pcd");
         let path = self.dir.join(files::CLOUDS_DIR).join(&name);
@@ -179,6 +185,7 @@ impl SequenceWriter {
                 what: e.to_string(),
             })?;
         self.clouds_unsynced = true;
+        self.last_frame_t = Some(frame.t);
         let t_ms = self.ms(frame.t);
         use std::fmt::Write as _;
         let _ = writeln!(self.clouds.buf, "{name} {t_ms:.3}");
@@ -193,6 +200,8 @@ impl SequenceWriter {
     /// Appends one IMU record to `imus_data.txt`.
     pub fn append_imu(&mut self, rec: &ImuRecord) -> Result<(), SequenceError> {
         check_record(&self.dir.join(files::IMUS), self.imu, rec)?;
+        check_order(&self.dir.join(files::IMUS), self.last_imu_t, rec.sample.t)?;
+        self.last_imu_t = Some(rec.sample.t);
         let t_ms = self.ms(rec.sample.t);
         self.line.clear();
         format_imu_line(&mut self.line, self.imu as u64 + 1, t_ms, rec);
@@ -268,6 +277,21 @@ impl SequenceWriter {
             frames: self.frames,
             imu: self.imu,
         })
+    }
+}
+
+/// Refuses a stamp older than the previous one of the same stream (the reader would reject it).
+fn check_order(path: &Path, last: Option<MonoTime>, t: MonoTime) -> Result<(), SequenceError> {
+    match last {
+        Some(l) if t < l => Err(SequenceError::Unwritable {
+            path: path.to_owned(),
+            what: format!(
+                "stamp {} ns is older than the previous entry's {} ns: append in time order",
+                t.nanos(),
+                l.nanos()
+            ),
+        }),
+        _ => Ok(()),
     }
 }
 
