@@ -42,8 +42,9 @@ impl PcdWriter {
         let tmp = path.with_file_name(tmp_name);
         let written = std::fs::File::create(&tmp)
             .map_err(io("cannot create"))
-            // No fsync: recorders write a frame every 33 ms; the rename already guarantees that
-            // a crash mid-write leaves no truncated file under `path`.
+            // No fsync (recorders write a frame every 33 ms): the rename guarantees that a
+            // failure or a killed process mid-write leaves no truncated file under `path`;
+            // durability against power loss is the filesystem's.
             .and_then(|mut f| f.write_all(&self.buf).map_err(io("cannot write")))
             .and_then(|()| {
                 std::fs::rename(&tmp, path).map_err(io("cannot rename the temporary file onto"))
