@@ -2,7 +2,7 @@
 
 use maploc_geom::pose::{exp, pose_distance};
 use maploc_geom::{
-    CloudFrame, ImuRecord, MonoTime, PointCloud, Pose, Sequence, StampedPose, Vector6,
+    CloudFrame, DepthFrame, ImuRecord, MonoTime, PointCloud, Pose, Sequence, StampedPose, Vector6,
 };
 use maploc_imu::Madgwick;
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
@@ -68,6 +68,35 @@ pub struct SimOutput {
     pub trajectory: Trajectory,
     /// The configuration this was made from.
     pub config: SimConfig,
+}
+
+impl SimOutput {
+    /// Frame `i` as the depth camera delivers it: `u16` millimetres, 0 = no depth, with the
+    /// intrinsics in use (what `maploc_cloud::projection::project_depth` turns back into the
+    /// frame's cloud, to the millimetre). `None` past the last frame.
+    pub fn depth_frame(&self, i: usize) -> Option<DepthFrame> {
+        let f = self.sequence.frames.get(i)?;
+        let data = f
+            .cloud
+            .points
+            .iter()
+            .map(|p| {
+                if p.z.is_finite() {
+                    (p.z * 1000.0).round().clamp(1.0, u16::MAX as f32) as u16
+                } else {
+                    0
+                }
+            })
+            .collect();
+        Some(DepthFrame {
+            t: f.t,
+            width: f.cloud.width,
+            height: f.cloud.height,
+            data,
+            scale_m: 0.001,
+            intrinsics: self.config.camera.intrinsics(),
+        })
+    }
 }
 
 fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {

@@ -620,3 +620,24 @@ fn frames_use_the_configured_intrinsics() {
             && (d.cy - 60.0).abs() < 1e-12
     );
 }
+
+#[test]
+fn depth_frames_project_back_to_the_clouds() {
+    let mut cfg = SimConfig::small(TrajectoryKind::Figure8, 0.5);
+    cfg.map.spacing_m = 0.2;
+    let out = simulate(&cfg).unwrap();
+    let mut cloud = PointCloud::new();
+    for i in 0..out.sequence.frames.len() {
+        let d = out.depth_frame(i).unwrap();
+        maploc_cloud::projection::project_depth(&d, &Default::default(), &mut cloud);
+        let orig = &out.sequence.frames[i].cloud;
+        assert_eq!((cloud.width, cloud.height), (orig.width, orig.height));
+        for (a, b) in cloud.points.iter().zip(&orig.points) {
+            assert_eq!(is_finite(a), is_finite(b));
+            if is_finite(a) {
+                assert!((a - b).norm() < 1e-4, "{a:?} vs {b:?}");
+            }
+        }
+    }
+    assert!(out.depth_frame(out.sequence.frames.len()).is_none());
+}
