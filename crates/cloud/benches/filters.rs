@@ -142,6 +142,21 @@ fn bench_frame<M: Measurement + 'static>(c: &mut Criterion<M>) {
                 })
             });
         }
+        for leaf in [0.05f32, 0.025] {
+            // The chain fuses NaN removal into the voxel pass (no intermediate cloud).
+            let mut chain = FilterChain::new(FilterChainParams {
+                edge: None,
+                voxel_leaf_m: Some(leaf),
+                sor: None,
+                ror: None,
+            });
+            c.bench_function(&format!("{name}/project+chain(nan,voxel_{leaf})"), |b| {
+                b.iter(|| {
+                    project_depth(black_box(&frame), &range, &mut cloud);
+                    chain.apply(&cloud, &mut out)
+                })
+            });
+        }
         let mut chain = FilterChain::new(FilterChainParams::default());
         c.bench_function(
             &format!("{name}/project+default_chain(nan,edge,voxel0.05)"),

@@ -326,23 +326,42 @@ impl FilterChain {
     pub fn apply(&mut self, input: &PointCloud, out: &mut PointCloud) -> FilterReport {
         let mut report = FilterReport::new();
         let n = input.len();
-        match (&mut self.edge, input.is_organized()) {
-            (Some(edge), true) => {
-                let (nan, edges) = edge.apply_and_remove_nan(input, &mut self.a);
-                report.push(Step::Nan, n, n - nan);
-                report.push(Step::Edge, n - nan, n - nan - edges);
+        let organized =
+            input.is_organized() && input.len() == input.width as usize * input.height as usize;
+        let edge = self.edge.as_mut().filter(|_| organized);
+        if let Some(voxel) = &mut self.voxel {
+            // NaN, edge and voxel steps fused into one pass over the input: the voxel grid skips
+            // non-finite points and the edge mask itself, so no intermediate cloud is written.
+            let (edges, used) = match edge {
+                Some(edge) => {
+                    let edges = edge.mark(input);
+                    (
+                        edges,
+                        voxel.apply_masked(input, Some(edge.mask()), &mut self.a),
+                    )
+                }
+                None => (0, voxel.apply_masked(input, None, &mut self.a)),
+            };
+            let nan = n - used - edges;
+            report.push(Step::Nan, n, n - nan);
+            if self.edge.is_some() && organized {
+                report.push(Step::Edge, n - nan, used);
             }
-            _ => {
-                let nan = remove_nan(input, &mut self.a);
-                report.push(Step::Nan, n, n - nan);
+            report.push(Step::Voxel, used, self.a.len());
+        } else {
+            match edge {
+                Some(edge) => {
+                    let (nan, edges) = edge.apply_and_remove_nan(input, &mut self.a);
+                    report.push(Step::Nan, n, n - nan);
+                    report.push(Step::Edge, n - nan, n - nan - edges);
+                }
+                None => {
+                    let nan = remove_nan(input, &mut self.a);
+                    report.push(Step::Nan, n, n - nan);
+                }
             }
         }
         // `a` holds the current cloud; each step writes `b` and swaps.
-        if let Some(v) = &mut self.voxel {
-            v.apply(&self.a, &mut self.b);
-            report.push(Step::Voxel, self.a.len(), self.b.len());
-            std::mem::swap(&mut self.a, &mut self.b);
-        }
         if let Some(s) = &mut self.sor {
             s.apply(&self.a, &mut self.b);
             report.push(Step::Sor, self.a.len(), self.b.len());
@@ -488,6 +507,45 @@ mod tests {
         assert!(r
             .to_string()
             .starts_with("nan: 200 -> 198 (-2, 1.0 %)\nedge: 198 -> 193"));
+    }
+
+    #[test]
+    fn fused_voxel_pass_equals_running_the_steps_one_by_one() {
+        // A bumpy 40x30 frame with holes: each step separately vs. the chain's fused pass.
+        let (w, h) = (40u32, 30u32);
+        let pts = (0..w * h)
+            .map(|i| {
+                let (u, v) = ((i % w) as f32, (i / w) as f32);
+                if i % 17 == 3 {
+                    return NAN_POINT;
+                }
+                let z = 1.5 + if (i * 7919) % 23 == 0 { 0.6 } else { 0.0 } + 0.002 * u;
+                Point::new((u - 20.0) * z / 525.0, (v - 15.0) * z / 525.0, z)
+            })
+            .collect();
+        let input = PointCloud::organized(w, h, pts).unwrap();
+        for edge in [None, Some(EdgeFilterParams::default())] {
+            let params = FilterChainParams {
+                edge,
+                voxel_leaf_m: Some(0.01),
+                sor: None,
+                ror: None,
+            };
+            let mut fused = PointCloud::new();
+            let r = FilterChain::new(params.clone()).apply(&input, &mut fused);
+            let mut stepwise = PointCloud::new();
+            let (nan, edges) = match edge {
+                Some(e) => EdgeFilter::new(e).apply_and_remove_nan(&input, &mut stepwise),
+                None => (remove_nan(&input, &mut stepwise), 0),
+            };
+            let mut expected = PointCloud::new();
+            VoxelGrid::new(0.01).apply(&stepwise, &mut expected);
+            assert_eq!(fused.points, expected.points, "edge {edge:?}");
+            assert_eq!(r.step(Step::Nan).unwrap().removed(), nan);
+            assert_eq!(r.step(Step::Edge).map_or(0, |s| s.removed()), edges);
+            assert!(nan > 0 && (edge.is_none() || edges > 0));
+            assert_eq!(r.step(Step::Voxel).unwrap().points_in, stepwise.len());
+        }
     }
 
     #[test]

@@ -137,8 +137,14 @@ impl EdgeFilter {
         (nan, edges)
     }
 
-    /// Fills `self.drop` for an organized `input`; returns the number of dropped pixels.
-    fn mark(&mut self, input: &PointCloud) -> usize {
+    /// The drop mask of the last [`Self::mark`] (1 = edge), row-major like the cloud.
+    pub(crate) fn mask(&self) -> &[u8] {
+        &self.drop
+    }
+
+    /// Fills the drop mask for an organized `input` (which the caller checked); returns the
+    /// number of dropped pixels. Pixels without data are never marked.
+    pub(crate) fn mark(&mut self, input: &PointCloud) -> usize {
         let (w, h) = (input.width as usize, input.height as usize);
         // Depths with a one-pixel NaN border, so every pixel has all 8 neighbours and the
         // loops need no border cases (a NaN neighbour never counts).
@@ -175,6 +181,7 @@ impl EdgeFilter {
 }
 
 /// One image row: `rows` are the padded rows above, at and below it (`w + 2` values each).
+/// Written over equal-length slices so the compiler can drop bounds checks and vectorize.
 #[inline]
 fn mark_row<const EIGHT: bool>(
     [up, cur, down]: [&[f32]; 3],
@@ -183,20 +190,23 @@ fn mark_row<const EIGHT: bool>(
     rel: f32,
     min_jumps: u8,
 ) -> usize {
-    let mut dropped = 0;
-    let windows = up.windows(3).zip(cur.windows(3)).zip(down.windows(3));
-    for (((a, c), b), d) in windows.zip(drop_row.iter_mut()) {
-        let z = c[1];
+    let w = drop_row.len();
+    let (ul, um, ur) = (&up[..w], &up[1..w + 1], &up[2..w + 2]);
+    let (cl, cm, cr) = (&cur[..w], &cur[1..w + 1], &cur[2..w + 2]);
+    let (dl, dm, dr) = (&down[..w], &down[1..w + 1], &down[2..w + 2]);
+    let mut dropped = 0usize;
+    for i in 0..w {
+        let z = cm[i];
         // A NaN pixel gives a NaN threshold and a NaN neighbour a NaN difference: both compare
         // false, so neither counts, without a branch.
         let t = abs + rel * z;
         let jump = |n: f32| ((z - n).abs() > t) as u8;
-        let mut jumps = jump(c[0]) + jump(c[2]) + jump(a[1]) + jump(b[1]);
+        let mut jumps = jump(cl[i]) + jump(cr[i]) + jump(um[i]) + jump(dm[i]);
         if EIGHT {
-            jumps += jump(a[0]) + jump(a[2]) + jump(b[0]) + jump(b[2]);
+            jumps += jump(ul[i]) + jump(ur[i]) + jump(dl[i]) + jump(dr[i]);
         }
         let bad = (jumps >= min_jumps) as u8;
-        *d = bad;
+        drop_row[i] = bad;
         dropped += bad as usize;
     }
     dropped

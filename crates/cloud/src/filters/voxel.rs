@@ -110,23 +110,47 @@ impl VoxelGrid {
     /// Downsamples `input` into `out` (cleared first, capacity kept): one centroid per occupied
     /// voxel, in PCL's order.
     pub fn apply(&mut self, input: &PointCloud, out: &mut PointCloud) {
+        self.apply_masked(input, None, out);
+    }
+
+    /// [`Self::apply`] that also skips the points whose `skip` byte is non-zero (the edge
+    /// filter's mask: the chain fuses NaN, edge and voxel steps into this one pass). Returns the
+    /// number of points used (finite and not skipped).
+    pub(crate) fn apply_masked(
+        &mut self,
+        input: &PointCloud,
+        skip: Option<&[u8]>,
+        out: &mut PointCloud,
+    ) -> usize {
         out.points.clear();
         out.viewpoint = input.viewpoint;
-        if !self.leaf_is_valid() {
-            out.points
-                .extend(input.points.iter().copied().filter(is_finite));
+        let pts = &input.points;
+        let used = if !self.leaf_is_valid() {
+            out.points.extend(
+                pts.iter()
+                    .enumerate()
+                    .filter(|&(i, p)| is_finite(p) && skip.is_none_or(|s| s[i] == 0))
+                    .map(|(_, p)| *p),
+            );
             out.set_unorganized();
-            return;
-        }
-        if !self.accumulate_packed(&input.points) {
-            self.accumulate_wide(&input.points);
-        }
+            return out.len();
+        } else {
+            let packed = match skip {
+                None => self.accumulate_packed(pts, std::iter::repeat(0)),
+                Some(s) => self.accumulate_packed(pts, s.iter().copied()),
+            };
+            match packed {
+                Some(used) => used,
+                None => self.accumulate_wide(pts, skip),
+            }
+        };
         // Packed keys sort as (iz, iy, ix): PCL's output order.
         self.voxels.sort_unstable_by_key(|a| a.key);
         let min = self.min_points_per_voxel;
         out.points
             .extend(self.voxels.iter().filter(|a| a.count >= min).map(centroid));
         out.set_unorganized();
+        used
     }
 
     fn reset_table(&mut self, n_points: usize) {
@@ -144,30 +168,51 @@ impl VoxelGrid {
         self.voxels.clear();
     }
 
-    /// Fast path: all indices within +-2^20 (e.g. +-10 km at 1 cm). Returns false (having
-    /// accumulated garbage that the caller discards) when some index is out of that range.
-    fn accumulate_packed(&mut self, points: &[Point]) -> bool {
+    /// Fast path: all indices within +-2^20 (e.g. +-10 km at 1 cm). Returns the number of
+    /// points used, or `None` (having accumulated garbage that the caller discards) when some
+    /// index is out of that range. Runs of consecutive points in one voxel (the common case in
+    /// an organized frame) are summed in registers and hit the hash table once.
+    fn accumulate_packed(
+        &mut self,
+        points: &[Point],
+        skip: impl Iterator<Item = u8>,
+    ) -> Option<usize> {
         self.reset_table(points.len());
-        let mut last_key = EMPTY;
-        let mut last_voxel = 0usize;
-        for p in points {
-            if !is_finite(p) {
+        let mut run_key = EMPTY;
+        let mut run = [0.0f64; 3];
+        let mut run_n = 0u32;
+        let mut used = 0;
+        for (p, s) in points.iter().zip(skip) {
+            if s != 0 || !is_finite(p) {
                 continue;
             }
-            let Some(key) = self.pack(p) else {
-                return false;
-            };
-            if key != last_key {
-                last_voxel = self.find_or_insert(key);
-                last_key = key;
+            let key = self.pack(p)?;
+            if key != run_key {
+                self.flush(run_key, run, run_n);
+                (run_key, run, run_n) = (key, [0.0; 3], 0);
             }
-            let a = &mut self.voxels[last_voxel];
-            a.sum[0] += p.x as f64;
-            a.sum[1] += p.y as f64;
-            a.sum[2] += p.z as f64;
-            a.count += 1;
+            run[0] += p.x as f64;
+            run[1] += p.y as f64;
+            run[2] += p.z as f64;
+            run_n += 1;
+            used += 1;
         }
-        true
+        self.flush(run_key, run, run_n);
+        Some(used)
+    }
+
+    /// Adds a run of `n` points summing to `sum` to the voxel `key`.
+    #[inline]
+    fn flush(&mut self, key: u64, sum: [f64; 3], n: u32) {
+        if n == 0 {
+            return;
+        }
+        let id = self.find_or_insert(key);
+        let a = &mut self.voxels[id];
+        a.sum[0] += sum[0];
+        a.sum[1] += sum[1];
+        a.sum[2] += sum[2];
+        a.count += n;
     }
 
     #[inline]
@@ -230,11 +275,11 @@ impl VoxelGrid {
 
     /// General path: sort the points by their full `(iz, iy, ix)` indices and sum each run.
     /// Accumulators get sequence numbers as keys, which preserves the sorted order.
-    fn accumulate_wide(&mut self, points: &[Point]) {
+    fn accumulate_wide(&mut self, points: &[Point], skip: Option<&[u8]>) -> usize {
         self.voxels.clear();
         self.wide.clear();
         for (i, p) in points.iter().enumerate() {
-            if is_finite(p) {
+            if is_finite(p) && skip.is_none_or(|s| s[i] == 0) {
                 let [ix, iy, iz] = self.voxel_of(p);
                 self.wide.push((iz, iy, ix, i as u32));
             }
@@ -258,6 +303,7 @@ impl VoxelGrid {
             a.sum[2] += p.z as f64;
             a.count += 1;
         }
+        self.wide.len()
     }
 
     #[cfg(test)]
