@@ -571,3 +571,92 @@ impl SimConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_every_bad_value_names_its_field() {
+        assert_eq!(SimConfig::default().validate(), Ok(()));
+        type Edit = fn(&mut SimConfig);
+        let cases: [(&str, Edit); 19] = [
+            ("duration_s", |c| c.duration_s = f64::NAN),
+            ("camera.width/height", |c| c.camera.height = 5000),
+            ("camera.rate_hz", |c| c.camera.rate_hz = 0.0),
+            ("camera.intrinsics", |c| {
+                c.camera.intrinsics = Some(Intrinsics {
+                    fx: -1.0,
+                    fy: 1.0,
+                    cx: 0.0,
+                    cy: 0.0,
+                })
+            }),
+            ("camera.min_range_m/max_range_m", |c| {
+                c.camera.max_range_m = 0.5
+            }),
+            ("camera.time_offset_s", |c| c.camera.time_offset_s = 2.0),
+            ("camera.first_frame_s", |c| c.camera.first_frame_s = -0.1),
+            ("camera.noise", |c| c.camera.noise.flying_probability = 1.5),
+            ("camera.noise", |c| c.camera.noise.grazing_full_deg = 10.0),
+            ("imu.rate_hz", |c| c.imu.rate_hz = 0.5),
+            ("imu.mag_every", |c| c.imu.mag_every = 0),
+            ("imu.calibration_s", |c| c.imu.calibration_s = -1.0),
+            ("imu.noise", |c| c.imu.noise.gyro_bias_walk = -1e-5),
+            ("imu.gravity_mps2/field_gauss", |c| c.imu.gravity_mps2 = 0.0),
+            ("map.spacing_m", |c| c.map.spacing_m = 0.001),
+            ("map.target_points", |c| c.map.target_points = Some(10)),
+            ("map.ghosting", |c| {
+                c.map.ghosting = Some(Ghosting {
+                    fraction: 2.0,
+                    ..Ghosting::default()
+                })
+            }),
+            ("kidnap.t_s", |c| {
+                c.kidnap = Some(Kidnap {
+                    t_s: 0.0,
+                    ..Kidnap::default()
+                })
+            }),
+            ("kidnap.t_s", |c| {
+                c.kidnap = Some(Kidnap {
+                    t_s: 10.0,
+                    ..Kidnap::default()
+                })
+            }),
+        ];
+        for (field, edit) in cases {
+            let mut c = SimConfig::default();
+            edit(&mut c);
+            let e = c.validate().unwrap_err();
+            assert!(
+                matches!(&e, SimError::Config { field: f, .. } if *f == field),
+                "expected {field}, got {e}"
+            );
+            assert!(e.to_string().contains(field), "{e}");
+        }
+    }
+
+    #[test]
+    fn config_round_trips_through_serde_and_rejects_unknown_keys() {
+        let mut c = SimConfig::default();
+        c.map_tilt = Some(MapTilt::default());
+        c.kidnap = Some(Kidnap::default());
+        let json = serde_json::to_string(&c).unwrap();
+        let back: SimConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, c);
+        let e = serde_json::from_str::<SimConfig>(r#"{"sede": 3}"#).unwrap_err();
+        assert!(e.to_string().contains("sede"), "{e}");
+    }
+
+    #[test]
+    fn default_extrinsic_maps_optical_axes_to_body_axes() {
+        let t = default_t_imu_cam();
+        // Optical z (forward) -> body x, optical x (right) -> body -y, optical y (down) -> -z.
+        let r = t.rotation;
+        assert!((r * Vector3::z() - Vector3::x()).norm() < 1e-12);
+        assert!((r * Vector3::x() + Vector3::y()).norm() < 1e-12);
+        assert!((r * Vector3::y() + Vector3::z()).norm() < 1e-12);
+        assert_eq!(t.translation.vector, Vector3::new(-0.06, 0.0, 0.0));
+    }
+}
