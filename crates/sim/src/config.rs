@@ -639,9 +639,11 @@ mod tests {
 
     #[test]
     fn config_round_trips_through_serde_and_rejects_unknown_keys() {
-        let mut c = SimConfig::default();
-        c.map_tilt = Some(MapTilt::default());
-        c.kidnap = Some(Kidnap::default());
+        let c = SimConfig {
+            map_tilt: Some(MapTilt::default()),
+            kidnap: Some(Kidnap::default()),
+            ..SimConfig::default()
+        };
         let json = serde_json::to_string(&c).unwrap();
         let back: SimConfig = serde_json::from_str(&json).unwrap();
         assert_eq!(back, c);
