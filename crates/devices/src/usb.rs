@@ -9,8 +9,7 @@ use std::path::{Path, PathBuf};
 
 use crate::phidget::protocol::{FirmwareVersion, PHIDGETS_VID, SPATIAL_PID};
 
-pub const XTION_VID: u16 = 0x1d27;
-pub const XTION_PIDS: [u16; 2] = [0x0600, 0x0601];
+pub use crate::xtion_config::{XTION_PIDS, XTION_VID};
 
 /// The group our udev rules give read/write access.
 pub const ACCESS_GROUP: &str = "plugdev";

@@ -13,7 +13,6 @@
 //! - callbacks only set atomics (a panic in an `extern "C"` fn would abort).
 
 use std::ffi::{c_void, CStr, CString};
-use std::fmt;
 use std::ptr;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Mutex, OnceLock};
@@ -21,98 +20,27 @@ use std::time::Duration;
 
 use maploc_geom::{DepthFrame, Intrinsics};
 use openni2_sys as oni;
-use serde::{Deserialize, Serialize};
 
 use crate::clock::{host_now, TimeMapper};
 use crate::error::SourceError;
 use crate::source::{copy_depth_rows, DepthSource, Reopen};
 
-pub const XTION_VID: u16 = 0x1d27;
-pub const XTION_PIDS: [u16; 2] = [0x0600, 0x0601];
+pub use crate::xtion_config::{
+    DepthUnits, VideoMode, XtionConfig, PS1080_FOV_RAD, XTION_PIDS, XTION_VID,
+};
 
-/// The common PS1080 field of view (ZPD 120 mm, ZPPS 0.1042 mm), radians: the fallback when
-/// neither the device nor the configuration gives intrinsics.
-pub const PS1080_FOV_RAD: (f64, f64) = (1.0145, 0.7898);
-
-/// Depth units of the stream.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
-pub enum DepthUnits {
-    #[default]
-    #[serde(rename = "1mm")]
-    Mm1,
-    #[serde(rename = "100um")]
-    Um100,
-}
-
-impl DepthUnits {
-    pub fn scale_m(self) -> f32 {
-        match self {
-            DepthUnits::Mm1 => 0.001,
-            DepthUnits::Um100 => 0.0001,
-        }
-    }
-
-    fn pixel_format(self) -> oni::OniPixelFormat {
-        match self {
-            DepthUnits::Mm1 => oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_1_MM,
-            DepthUnits::Um100 => oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_100_UM,
-        }
-    }
-
-    fn from_pixel_format(f: oni::OniPixelFormat) -> Option<Self> {
-        match f {
-            oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_1_MM => Some(DepthUnits::Mm1),
-            oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_100_UM => Some(DepthUnits::Um100),
-            _ => None,
-        }
+fn pixel_format(u: DepthUnits) -> oni::OniPixelFormat {
+    match u {
+        DepthUnits::Mm1 => oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_1_MM,
+        DepthUnits::Um100 => oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_100_UM,
     }
 }
 
-/// A depth video mode.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct VideoMode {
-    pub width: u32,
-    pub height: u32,
-    pub fps: u32,
-    pub units: DepthUnits,
-}
-
-impl fmt::Display for VideoMode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let u = match self.units {
-            DepthUnits::Mm1 => "1mm",
-            DepthUnits::Um100 => "100um",
-        };
-        write!(f, "{}x{}@{} {u}", self.width, self.height, self.fps)
-    }
-}
-
-/// The `[camera]` device settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct XtionConfig {
-    /// OpenNI2 device URI (`Dummy` for the fake device); the first Xtion when absent.
-    pub uri: Option<String>,
-    /// 640x480@30 (default) or 320x240@60; must be in the device's list.
-    pub mode: VideoMode,
-    /// Used when the device cannot report its field of view; the common PS1080 values
-    /// for the mode's resolution when absent.
-    pub intrinsics: Option<Intrinsics>,
-}
-
-impl Default for XtionConfig {
-    fn default() -> Self {
-        XtionConfig {
-            uri: None,
-            mode: VideoMode {
-                width: 640,
-                height: 480,
-                fps: 30,
-                units: DepthUnits::Mm1,
-            },
-            intrinsics: None,
-        }
+fn units_of(f: oni::OniPixelFormat) -> Option<DepthUnits> {
+    match f {
+        oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_1_MM => Some(DepthUnits::Mm1),
+        oni::OniPixelFormat::ONI_PIXEL_FORMAT_DEPTH_100_UM => Some(DepthUnits::Um100),
+        _ => None,
     }
 }
 
@@ -579,7 +507,7 @@ impl XtionSource {
                     width: m.resolutionX.try_into().ok()?,
                     height: m.resolutionY.try_into().ok()?,
                     fps: m.fps.try_into().ok()?,
-                    units: DepthUnits::from_pixel_format(m.pixelFormat)?,
+                    units: units_of(m.pixelFormat)?,
                 })
             })
             .collect()
@@ -605,7 +533,7 @@ impl XtionSource {
         };
 
         let vm = oni::OniVideoMode {
-            pixelFormat: mode.units.pixel_format(),
+            pixelFormat: pixel_format(mode.units),
             resolutionX: mode.width as i32,
             resolutionY: mode.height as i32,
             fps: mode.fps as i32,
@@ -789,7 +717,7 @@ impl DepthSource for XtionSource {
         let guard = FrameRef(fp);
         // SAFETY: a valid frame until `guard` releases it.
         let f = unsafe { &*guard.0 };
-        let units = DepthUnits::from_pixel_format(f.videoMode.pixelFormat).ok_or_else(|| {
+        let units = units_of(f.videoMode.pixelFormat).ok_or_else(|| {
             SourceError::device(
                 &self.name,
                 format!(

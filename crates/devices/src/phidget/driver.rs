@@ -19,7 +19,7 @@ use crate::source::{ImuSource, Reopen};
 
 const PERIOD_NS: i64 = SAMPLE_PERIOD_MS as i64 * 1_000_000;
 
-/// The `[phidget]` configuration.
+/// The PhidgetSpatial settings (`[devices.phidget]` in the configuration).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhidgetConfig {
