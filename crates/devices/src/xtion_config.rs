@@ -79,3 +79,52 @@ impl Default for XtionConfig {
         }
     }
 }
+
+impl XtionConfig {
+    /// Checks what the device cannot (it checks the mode itself at open); errors name the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let m = self.mode;
+        if m.width == 0 || m.height == 0 || m.fps == 0 {
+            return Err(format!(
+                "devices.xtion.mode = {m}: width, height and fps must be positive (640x480@30 or 320x240@60)"
+            ));
+        }
+        if let Some(k) = self.intrinsics {
+            if !(k.fx > 0.0 && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite()) {
+                return Err(format!(
+                    "devices.xtion.intrinsics: fx and fy must be positive and cx, cy finite (got {k:?})"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_names_the_key() {
+        assert!(XtionConfig::default().validate().is_ok());
+        let mut c = XtionConfig::default();
+        c.mode.fps = 0;
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .contains("devices.xtion.mode = 640x480@0 1mm"));
+        let c = XtionConfig {
+            intrinsics: Some(Intrinsics {
+                fx: -1.0,
+                fy: 1.0,
+                cx: 0.0,
+                cy: 0.0,
+            }),
+            ..XtionConfig::default()
+        };
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .contains("devices.xtion.intrinsics"));
+    }
+}

@@ -16,7 +16,8 @@ use serde::{Deserialize, Serialize};
 use super::decode::RawSample;
 use super::protocol::G;
 
-/// `imu.mounting`: the rotation from the device's raw axes into the body frame, as a
+/// The IMU mounting (design.md `imu.mounting`; `devices.phidget.mounting` in the
+/// configuration): the rotation from the device's raw axes into the body frame, as a
 /// row-major 3x3 matrix (`v_body = R * v_raw`). Identity = board flat, chips up, its x
 /// forward.
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,7 +35,7 @@ impl Default for ImuMounting {
 }
 
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("imu.mounting.r_body_raw is not a rotation ({0}); give an orthonormal matrix with determinant +1, rows = body axes in raw coordinates")]
+#[error("devices.phidget.mounting.r_body_raw is not a rotation ({0}); give an orthonormal matrix with determinant +1, rows = body axes in raw coordinates")]
 pub struct MountingError(String);
 
 impl ImuMounting {

@@ -57,7 +57,7 @@ impl PhidgetConfig {
         let i = self.data_interval_ms;
         if !(4..=1000).contains(&i) || !i.is_multiple_of(SAMPLE_PERIOD_MS) {
             return Err(format!(
-                "phidget.data_interval_ms = {i}: must be a multiple of 4 from 4 to 1000 (the board samples every 4 ms)"
+                "devices.phidget.data_interval_ms = {i}: must be a multiple of 4 from 4 to 1000 (the board samples every 4 ms)"
             ));
         }
         self.mounting.rotation().map_err(|e| e.to_string())

@@ -7,6 +7,7 @@
 //! and one `#[serde(default)]` field below.
 
 pub mod camera;
+pub mod devices;
 pub mod frame;
 pub mod localizer;
 pub mod map;
@@ -32,6 +33,9 @@ pub struct Config {
     /// `[localizer]`: estimator mode, noise densities, gates, re-acquisition.
     #[serde(default)]
     pub localizer: localizer::LocalizerConfig,
+    /// `[devices]`: how to open the Xtion and the PhidgetSpatial (URI, mode, data interval, mounting).
+    #[serde(default)]
+    pub devices: devices::DevicesConfig,
 }
 
 impl Config {
@@ -64,6 +68,7 @@ impl Config {
     /// Checks values serde cannot (ranges, rotations); errors name `section.key`.
     pub fn validate(&self) -> anyhow::Result<()> {
         self.camera.validate()?;
+        self.devices.validate()?;
         self.map
             .chain
             .validate()
