@@ -139,7 +139,7 @@ mod tests {
         };
         let e = refl.rotation().unwrap_err().to_string();
         assert!(
-            e.contains("imu.mounting") && e.contains("reflection"),
+            e.contains("mounting.r_body_raw") && e.contains("reflection"),
             "{e}"
         );
         let skew = ImuMounting {
