@@ -5,3 +5,4 @@ mod pcl_oracle;
 mod map_prepare;
 mod eval_cli;
 mod simulate_cli;
+mod register_cli;

@@ -41,6 +41,9 @@ enum Command {
     Bench(cmd::bench::BenchArgs),
     /// What is plugged in (Xtion, PhidgetSpatial), and whether this user may open it.
     Devices(cmd::devices::DevicesArgs),
+    /// Register one cloud to another with ICP (PCL point-to-point or point-to-plane) and print
+    /// the transform and diagnostics.
+    Register(cmd::register::RegisterArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -55,6 +58,7 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Devices(a) => cmd::devices::run(a),
+        Command::Register(a) => cmd::register::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -291,7 +291,7 @@ impl Icp {
             if acc.count < p.min_correspondences {
                 return (t, it, StopReason::TooFewCorrespondences);
             }
-            let delta = solve_normal_equations(&acc.h, &acc.g);
+            let delta = clamp_step(solve_normal_equations(&acc.h, &acc.g), gate);
             let next = pose::perturb(&t, &delta);
             if !delta.iter().all(|x| x.is_finite()) || self.out_of_bounds(initial, &next) {
                 return (t, it, StopReason::Diverged);
@@ -505,6 +505,23 @@ impl Normal {
         }
         self.count += 1;
         self.r2_sum += d2;
+    }
+}
+
+/// Largest rotation of one Gauss-Newton step, rad.
+const MAX_STEP_ROTATION: f64 = 0.2;
+
+/// Scales a step down so it rotates at most [`MAX_STEP_ROTATION`] and translates at most the
+/// current gate: a trust region against the huge steps an ill-conditioned first iteration
+/// (a small object seen through a wide gate) would otherwise take.
+fn clamp_step(delta: Vector6, gate: f64) -> Vector6 {
+    let rot = Vector3::new(delta[0], delta[1], delta[2]).norm();
+    let trans = Vector3::new(delta[3], delta[4], delta[5]).norm();
+    let s = (MAX_STEP_ROTATION / rot).min(gate / trans).min(1.0);
+    if s.is_finite() {
+        delta * s
+    } else {
+        delta
     }
 }
 

@@ -8,3 +8,4 @@ pub mod replay;
 pub mod demo;
 pub mod bench;
 pub mod devices;
+pub mod register;
