@@ -208,19 +208,62 @@ pub fn write_outputs(
     let ppath = dir.join(format!("sequence_{n}result.pcd"));
     maploc_formats::pcd::write_pcd(&ppath, &drawn, maploc_formats::pcd::Encoding::Binary)
         .with_context(|| format!("cannot write {}", ppath.display()))?;
-    if !gt.is_empty() {
-        let res = maploc_eval::ate_residuals(gt, &traj, &maploc_eval::AteOptions::default())
+    write_plot(&dir.join("plot.svg"), map, r, &traj, gt)
+}
+
+/// Top view (map, estimate, ground truth when present), the error panels against ground
+/// truth, then per-frame fitness (mm RMS inliers) and processing time.
+fn write_plot(
+    path: &Path,
+    map: &PointCloud,
+    r: &RunResult,
+    traj: &[StampedPose],
+    gt: &[StampedPose],
+) -> anyhow::Result<()> {
+    use maploc_eval::plot::{Panel, Series, TimeSeriesPanel, TopView};
+    use plotters::style::RGBColor;
+    let stride = (map.points.len() / 20_000).max(1);
+    let pts: Vec<Point> = map.points.iter().step_by(stride).copied().collect();
+    let mut panels = if gt.is_empty() {
+        let xy = traj
+            .iter()
+            .map(|s| (s.pose.translation.x, s.pose.translation.y))
+            .collect();
+        vec![Panel::TopView(TopView {
+            title: "Top view (MAP x-y)".into(),
+            trajectories: vec![Series::line("estimate", RGBColor(200, 30, 30), xy)],
+            map_points: &pts,
+            max_map_points: 20_000,
+        })]
+    } else {
+        let res = maploc_eval::ate_residuals(gt, traj, &maploc_eval::AteOptions::default())
             .context("evaluating against ground truth")?;
-        let stride = (map.points.len() / 20_000).max(1);
-        let pts: Vec<Point> = map.points.iter().step_by(stride).copied().collect();
-        let panels = maploc_eval::plot::eval_figure(gt, &res, &pts);
-        let mut svg = String::new();
-        maploc_eval::plot::write_svg(&mut svg, &panels, maploc_eval::plot::FigureSize::default())
-            .context("drawing the plot")?;
-        let path = dir.join("plot.svg");
-        std::fs::write(&path, svg).with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    Ok(())
+        maploc_eval::plot::eval_figure(gt, &res, &pts)
+    };
+    let rmse = r
+        .frames
+        .iter()
+        .map(|f| (f.t_capture_s, f.inlier_rmse.map_or(f64::NAN, |v| v * 1e3)))
+        .collect();
+    let ms = r
+        .frames
+        .iter()
+        .map(|f| (f.t_capture_s, f.processing_ms))
+        .collect();
+    panels.push(Panel::TimeSeries(TimeSeriesPanel {
+        title: "Per frame: registration inlier RMSE".into(),
+        y_label: "mm".into(),
+        series: vec![Series::dots("inlier RMSE", RGBColor(30, 90, 200), rmse)],
+    }));
+    panels.push(Panel::TimeSeries(TimeSeriesPanel {
+        title: "Per frame: processing time (filters + registration)".into(),
+        y_label: "ms".into(),
+        series: vec![Series::dots("time", RGBColor(30, 150, 60), ms)],
+    }));
+    let mut svg = String::new();
+    maploc_eval::plot::write_svg(&mut svg, &panels, maploc_eval::plot::FigureSize::default())
+        .context("drawing the plot")?;
+    std::fs::write(path, svg).with_context(|| format!("cannot write {}", path.display()))
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
