@@ -486,3 +486,102 @@ fn repropagate(e: &mut EskfEstimator, mut f: Filter, k: usize) {
     }
     e.f = f;
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use maploc_geom::ImuSample;
+
+    fn rest(accel: Vector3<f64>) -> ImuRecord {
+        ImuRecord {
+            sample: ImuSample {
+                t: MonoTime::ZERO,
+                accel,
+                gyro: Vector3::new(0.001, 0.0, 0.0),
+                mag: None,
+            },
+            orientation: nalgebra::UnitQuaternion::identity(),
+        }
+    }
+
+    #[test]
+    fn gravity_comes_from_the_origin_and_the_rest_recording() {
+        let origin = Pose::from_parts(
+            Vector3::zeros().into(),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3),
+        );
+        let r = [rest(Vector3::new(0.0, 0.0, 9.7))];
+        let init = Init {
+            origin,
+            rest: &r,
+            fallback_rest: &[],
+        };
+        let g = gravity_in_map(&LocalizerParams::default(), &init).unwrap();
+        let want = -(origin.rotation * Vector3::z()) * 9.80665;
+        assert!((g - want).norm() < 1e-9, "{g:?}");
+        let side = ImuSide::new(&LocalizerParams::default(), &init).unwrap();
+        assert_eq!(side.state(), TrackingState::Degraded);
+    }
+
+    #[test]
+    fn missing_or_implausible_rest_data_is_a_clear_error() {
+        let init = Init {
+            origin: Pose::identity(),
+            rest: &[],
+            fallback_rest: &[],
+        };
+        let e = gravity_in_map(&LocalizerParams::default(), &init).unwrap_err();
+        assert!(
+            e.contains("imu_calibration.txt") && e.contains("gravity_map"),
+            "{e}"
+        );
+        let r = [rest(Vector3::new(0.0, 0.0, 0.01))];
+        let init = Init { rest: &r, ..init };
+        let e = gravity_in_map(&LocalizerParams::default(), &init).unwrap_err();
+        assert!(e.contains("m/s^2"), "{e}");
+        let mut p = LocalizerParams::default();
+        p.eskf.gravity_map = Some([0.0, 0.0, 0.1]);
+        let e = gravity_in_map(&p, &init).unwrap_err();
+        assert!(e.contains("localizer.eskf.gravity_map"), "{e}");
+    }
+
+    #[test]
+    fn rejections_degrade_then_lose_and_a_fix_before_any_sample_is_refused() {
+        let r = [rest(Vector3::new(0.0, 0.0, 9.8))];
+        let init = Init {
+            origin: Pose::identity(),
+            rest: &r,
+            fallback_rest: &[],
+        };
+        let mut side = ImuSide::new(&LocalizerParams::default(), &init).unwrap();
+        let mut c = Correction {
+            t_capture: MonoTime::ZERO,
+            initial: Pose::identity(),
+            registration: None,
+            measurement: None,
+            rejected: Some(RejectReason::LowInlierRatio { inlier_ratio: 0.1 }),
+            acquisition: false,
+            starts: 1,
+            points_raw: 0,
+            points_filtered: 0,
+        };
+        assert_eq!(
+            side.apply_correction(&c).verdict,
+            Verdict::Rejected(RejectReason::NotInitialized)
+        );
+        side.on_imu(&r[0]);
+        // The refused fix counted as the first rejection: LOST at the fifth.
+        for i in 0..4 {
+            c.t_capture = MonoTime::from_millis_f64(i as f64);
+            let out = side.apply_correction(&c);
+            let want = if i < 3 {
+                TrackingState::Degraded
+            } else {
+                TrackingState::Lost
+            };
+            assert_eq!(out.state, want, "after {} rejections", i + 2);
+        }
+        assert_eq!(side.stats().rejected_by_reason["low_inlier_ratio"], 4);
+        assert_eq!(side.stats().rejected, 5);
+    }
+}

@@ -365,3 +365,54 @@ impl LocalizerParams {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate() {
+        let p = LocalizerParams::default();
+        assert_eq!(p.validate(), Ok(()));
+        assert_eq!(p.mode, Mode::Eskf);
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let mut p = LocalizerParams::default();
+        p.thesis.filter_size = 51;
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .contains("localizer.thesis.filter_size = 51"));
+        let mut p = LocalizerParams::default();
+        p.eskf.gyro_noise_density = 0.0;
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .contains("localizer.eskf.gyro_noise_density"));
+        let mut p = LocalizerParams::default();
+        p.gate.innovation_probability = 0.9;
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .contains("localizer.gate.innovation_probability"));
+        let mut p = LocalizerParams::default();
+        p.rig.t_imu_cam.rotation[0][0] = 2.0;
+        assert!(p.validate().unwrap_err().contains("t_imu_cam rotation"));
+        assert!("kalman".parse::<Mode>().unwrap_err().contains("'kalman'"));
+        assert_eq!("thesis".parse::<Mode>(), Ok(Mode::Thesis));
+    }
+
+    #[test]
+    fn default_extrinsic_maps_optical_axes_to_body_axes() {
+        let t = Extrinsic::default().pose().unwrap();
+        // CAM z (forward) -> IMU x; CAM x (right) -> IMU -y; CAM y (down) -> IMU -z.
+        let r = t.rotation;
+        assert!((r * nalgebra::Vector3::z() - nalgebra::Vector3::x()).norm() < 1e-12);
+        assert!((r * nalgebra::Vector3::x() + nalgebra::Vector3::y()).norm() < 1e-12);
+        assert!((r * nalgebra::Vector3::y() + nalgebra::Vector3::z()).norm() < 1e-12);
+        let back = Extrinsic::from_pose(&t).pose().unwrap();
+        assert!(back.rotation.angle_to(&t.rotation) < 1e-12);
+    }
+}

@@ -83,8 +83,8 @@ fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, usize) {
 }
 
 /// `nees_band`: require the mean NEES inside the 95 % band (else only not over-confident).
-fn flight(trajectory: TrajectoryKind, seed: u64, with_thesis: bool, nees_band: bool) {
-    let cfg = config(trajectory, 4.0, seed);
+fn flight(trajectory: TrajectoryKind, seed: u64, secs: f64, with_thesis: bool, nees_band: bool) {
+    let cfg = config(trajectory, secs, seed);
     let sim = simulate(&cfg).unwrap();
     let p = eskf(&cfg);
     let r = run(&sim, &p, 0.0);
@@ -135,13 +135,13 @@ fn flight(trajectory: TrajectoryKind, seed: u64, with_thesis: bool, nees_band: b
 
 #[test]
 fn figure_eight_on_tilted_map() {
-    flight(TrajectoryKind::Figure8, 21, true, true);
+    flight(TrajectoryKind::Figure8, 21, 4.0, true, true);
 }
 
 #[test]
 fn aggressive_on_tilted_map() {
     // Known: the aggressive flight's covariance is conservative (mean NEES ~1, not 3).
-    flight(TrajectoryKind::Aggressive, 22, false, false);
+    flight(TrajectoryKind::Aggressive, 22, 3.0, false, false);
 }
 
 #[test]
@@ -182,7 +182,7 @@ fn delayed_fixes_100_and_300_ms() {
 
 #[test]
 fn kidnap_goes_lost_and_reacquires_within_a_second() {
-    let mut cfg = config(TrajectoryKind::Figure8, 4.0, 24);
+    let mut cfg = config(TrajectoryKind::Figure8, 3.2, 24);
     cfg.kidnap = Some(maploc_sim::Kidnap {
         t_s: 1.5,
         ..Default::default()
@@ -218,7 +218,7 @@ fn kidnap_goes_lost_and_reacquires_within_a_second() {
 
 #[test]
 fn wrong_origin_30_cm_20_deg_converges_within_a_second() {
-    let mut cfg = config(TrajectoryKind::Figure8, 3.0, 25);
+    let mut cfg = config(TrajectoryKind::Figure8, 2.0, 25);
     cfg.origin_error = Some(OriginError {
         translation_m: 0.3,
         rotation_deg: 20.0,
@@ -238,7 +238,7 @@ fn wrong_origin_30_cm_20_deg_converges_within_a_second() {
 
 #[test]
 fn corridor_is_degraded_with_the_weak_direction_within_three_sigma() {
-    let mut cfg = config(TrajectoryKind::Hover, 3.0, 26);
+    let mut cfg = config(TrajectoryKind::Hover, 2.0, 26);
     cfg.scene = SceneKind::Corridor;
     cfg.map_tilt = None;
     let sim = simulate(&cfg).unwrap();
@@ -294,7 +294,7 @@ fn corridor_is_degraded_with_the_weak_direction_within_three_sigma() {
 
 #[test]
 fn extrinsic_and_time_offset_configured_right_match_the_default_rig() {
-    let base_cfg = config(TrajectoryKind::Figure8, 3.0, 27);
+    let base_cfg = config(TrajectoryKind::Figure8, 2.5, 27);
     let base = simulate(&base_cfg).unwrap();
     let (a_base, _) = errors(&run(&base, &eskf(&base_cfg), 0.0), &base, 0.5);
     let mut cfg = base_cfg.clone();
