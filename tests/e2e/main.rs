@@ -6,3 +6,4 @@ mod map_prepare;
 mod eval_cli;
 mod simulate_cli;
 mod register_cli;
+mod devices_cli;

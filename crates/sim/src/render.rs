@@ -456,4 +456,55 @@ mod tests {
             assert!(z > 1.0 + 0.15 && z < 2.0 - 0.15, "mixed pixel at z = {z}");
         }
     }
+
+    proptest::proptest! {
+        /// The slab test agrees with marching along the ray: a reported entry lies on the
+        /// box's surface with the ray outside just before it; a miss never passes inside.
+        #[test]
+        fn slab_entry_agrees_with_marching(
+            cx in -1.0f64..1.0, cy in -1.0f64..1.0, cz in -1.0f64..1.0, yaw in -3.2f64..3.2,
+            hx in 0.05f64..0.8, hy in 0.05f64..0.8, hz in 0.05f64..0.8,
+            dx in -1.0f64..1.0, dy in -1.0f64..1.0, dz in -1.0f64..1.0,
+        ) {
+            let b = SceneBox { center: Vector3::new(cx, cy, cz) * 2.0, yaw, half: Vector3::new(hx, hy, hz) };
+            // Camera at the world origin, identity attitude: CAM rays are world rays.
+            let o = Vector3::new(0.0, 0.0, 0.0);
+            proptest::prop_assume!(!b.contains(&o, -1e-6));
+            let d = Vector3::new(dx, dy, dz);
+            proptest::prop_assume!(d.norm() > 0.1);
+            let fb = FrameBox::new(&b, &Pose::identity());
+            match fb.enter(&(fb.m * d)) {
+                Some((t, axis)) => {
+                    let q = b.to_local(&(o + d * t));
+                    proptest::prop_assert!((q[axis].abs() - b.half[axis]).abs() < 1e-9);
+                    proptest::prop_assert!((0..3).all(|i| q[i].abs() <= b.half[i] + 1e-9));
+                    proptest::prop_assert!(!b.contains(&(o + d * (t - 1e-6)), 0.0));
+                }
+                None => {
+                    for k in 0..2000 {
+                        let p = o + d * (k as f64 * 0.005);
+                        proptest::prop_assert!(!b.contains(&p, 1e-9), "missed but inside at {}", k);
+                    }
+                }
+            }
+        }
+
+        /// From inside, the exit lies on the shell and everything before it is inside.
+        #[test]
+        fn shell_exit_is_on_the_shell(
+            ox in -0.9f64..0.9, oy in -0.9f64..0.9, oz in -0.9f64..0.9, yaw in -3.2f64..3.2,
+            dx in -1.0f64..1.0, dy in -1.0f64..1.0, dz in -1.0f64..1.0,
+        ) {
+            let b = SceneBox { center: Vector3::new(0.3, -0.2, 0.1), yaw, half: Vector3::new(3.0, 2.0, 1.5) };
+            let o = b.center + b.rotation() * Vector3::new(ox * 3.0, oy * 2.0, oz * 1.5);
+            let d = Vector3::new(dx, dy, dz);
+            proptest::prop_assume!(d.norm() > 0.1);
+            let cam = Pose::from_parts(Translation3::from(o), UnitQuaternion::identity());
+            let fb = FrameBox::new(&b, &cam);
+            let (t, axis) = fb.exit(&(fb.m * d)).expect("a ray from inside always exits");
+            let q = b.to_local(&(o + d * t));
+            proptest::prop_assert!((q[axis].abs() - b.half[axis]).abs() < 1e-9);
+            proptest::prop_assert!(b.contains(&(o + d * (t * 0.999)), 0.0));
+        }
+    }
 }
