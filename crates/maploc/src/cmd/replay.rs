@@ -333,3 +333,53 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     println!("wrote {}", out.display());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(dir: &Path) -> ReplayArgs {
+        ReplayArgs {
+            map_dir: dir.to_path_buf(),
+            sequence: 3,
+            filter_size: None,
+            mode: None,
+            config: None,
+            out: None,
+            latency_ms: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_missing_sequence_names_the_directory_and_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = format!("{:#}", run(args(dir.path())).unwrap_err());
+        assert!(
+            e.contains("sequence 3") && e.contains(&dir.path().display().to_string()),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_bad_filter_size_names_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = args(dir.path());
+        a.filter_size = Some(99);
+        let e = format!("{:#}", run(a).unwrap_err());
+        assert!(e.contains("localizer.thesis.filter_size = 99"), "{e}");
+    }
+
+    #[test]
+    fn an_empty_sequence_is_refused_with_the_reason() {
+        let e = process(
+            &Sequence::default(),
+            &PointCloud::new(),
+            &LocalizerParams::default(),
+            &EngineParams::default(),
+            0.0,
+            "t",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("no IMU samples"), "{e}");
+    }
+}
