@@ -291,7 +291,10 @@ impl Icp {
             if acc.count < p.min_correspondences {
                 return (t, it, StopReason::TooFewCorrespondences);
             }
-            let delta = clamp_step(solve_normal_equations(&acc.h, &acc.g), gate);
+            let delta = clamp_step(
+                solve_normal_equations(&acc.h, &acc.g, p.update_condition_max),
+                gate,
+            );
             let next = pose::perturb(&t, &delta);
             if !delta.iter().all(|x| x.is_finite()) || self.out_of_bounds(initial, &next) {
                 return (t, it, StopReason::Diverged);
@@ -525,22 +528,16 @@ fn clamp_step(delta: Vector6, gate: f64) -> Vector6 {
     }
 }
 
-/// Solves `H delta = -g`; when `H` is not positive definite, the pseudo-inverse over the
-/// well-determined eigen-directions, so an unconstrained direction stays at the guess instead
-/// of receiving an arbitrary step.
-fn solve_normal_equations(h: &Matrix6<f64>, g: &Vector6) -> Vector6 {
-    if let Some(ch) = h.cholesky() {
-        let d = ch.solve(&(-g));
-        if d.iter().all(|x| x.is_finite()) {
-            return d;
-        }
-    }
+/// Solves `H delta = -g` over the eigen-directions of `H` whose eigenvalue is at least
+/// `lmax / condition_max`; the others (a corridor's axis) get no update, so an unconstrained
+/// direction stays at the initial guess instead of following noise.
+fn solve_normal_equations(h: &Matrix6<f64>, g: &Vector6, condition_max: f64) -> Vector6 {
     let eig = SymmetricEigen::new(*h);
     let lmax = eig.eigenvalues.iter().copied().fold(0.0f64, f64::max);
     let mut d = Vector6::zeros();
     for i in 0..6 {
         let l = eig.eigenvalues[i];
-        if l > lmax * 1e-9 && l > 0.0 {
+        if l > 0.0 && l * condition_max >= lmax {
             let v = eig.eigenvectors.column(i);
             d -= v * (v.dot(g) / l);
         }

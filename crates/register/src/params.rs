@@ -143,6 +143,9 @@ pub struct IcpParams {
     pub covariance: CovarianceParams,
     /// Information condition number above which the result is flagged degenerate.
     pub degeneracy_condition_max: f64,
+    /// Point-to-plane updates skip eigen-directions of `J^T J` weaker than
+    /// `largest eigenvalue / update_condition_max` (they stay at the guess).
+    pub update_condition_max: f64,
 }
 
 impl Default for IcpParams {
@@ -176,6 +179,7 @@ impl Default for IcpParams {
             }),
             covariance: CovarianceParams::default(),
             degeneracy_condition_max: 1.0e3,
+            update_condition_max: 1.0e4,
         }
     }
 }
@@ -208,6 +212,7 @@ impl IcpParams {
             max_correction: None,
             covariance: CovarianceParams::default(),
             degeneracy_condition_max: 1.0e3,
+            update_condition_max: 1.0e4,
         }
     }
 
@@ -303,6 +308,13 @@ impl IcpParams {
                     "bounds must be > 0",
                 );
             }
+        }
+        if !(self.update_condition_max > 1.0) {
+            return bad(
+                "update_condition_max",
+                self.update_condition_max,
+                "must be > 1",
+            );
         }
         if !(self.degeneracy_condition_max > 1.0) {
             return bad(

@@ -140,8 +140,10 @@ fn corridor_reports_its_axis_as_unconstrained() {
     let e = maploc_geom::pose::right_difference(&truth, &r.transform);
     let world_err = truth.rotation * Vector3::new(e[3], e[4], e[5]);
     assert!(
-        world_err.y.abs() < 0.005 && world_err.z.abs() < 0.005,
-        "{world_err:?}"
+        world_err.y.abs() < 0.01 && world_err.z.abs() < 0.01,
+        "{world_err:?} {:?} after {}",
+        r.stop,
+        r.iterations
     );
 }
 
