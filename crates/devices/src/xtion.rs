@@ -380,10 +380,20 @@ fn find_xtion() -> Result<String, SourceError> {
 impl XtionSource {
     /// Opens the device and starts the depth stream as configured.
     pub fn open(cfg: XtionConfig) -> Result<Self, SourceError> {
+        let mut s = XtionSource::closed(cfg)?;
+        s.connect()?;
+        Ok(s)
+    }
+
+    /// Validates `cfg` and initializes OpenNI2 without opening the device: the first read
+    /// reports `Disconnected`, so a [`crate::reconnect::Reconnecting`] wrapper opens it once
+    /// the camera is plugged in.
+    pub fn closed(cfg: XtionConfig) -> Result<Self, SourceError> {
         let label = wanted_label(&cfg);
+        cfg.validate().map_err(|m| SourceError::device(&label, m))?;
         let runtime =
             OniRuntime::acquire().map_err(|e| SourceError::device(&label, e.to_string()))?;
-        let mut s = XtionSource {
+        Ok(XtionSource {
             open: None,
             name: label,
             uri: String::new(),
@@ -395,9 +405,7 @@ impl XtionSource {
             frames: 0,
             cfg,
             _runtime: runtime,
-        };
-        s.connect()?;
-        Ok(s)
+        })
     }
 
     /// Warnings from the last open (no field of view, mirroring not switchable, ...).

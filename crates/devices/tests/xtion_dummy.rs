@@ -10,7 +10,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use maploc_devices::xtion::{DepthUnits, OniRuntime, VideoMode, XtionConfig, XtionSource};
-use maploc_devices::{DepthSource, FramePool, SourceError};
+use maploc_devices::{DepthSource, FramePool, Reopen, SourceError};
 
 const CHILD: &str = "MAPLOC_ONI_PRIVATE_DRIVERS";
 
@@ -114,6 +114,18 @@ fn child_body(dir: &Path) {
         "{msg}"
     );
     assert!(!msg.contains('\t'), "{msg}");
+
+    // Started before its camera: reads say Disconnected until a re-open succeeds.
+    let mut late = XtionSource::closed(dummy_cfg()).unwrap();
+    let mut f = FramePool::new(1, 320, 240).take().unwrap();
+    assert!(matches!(
+        late.next_frame(Duration::from_millis(10), &mut f),
+        Err(SourceError::Disconnected { .. })
+    ));
+    late.reopen().expect("Dummy opens");
+    late.next_frame(Duration::from_secs(2), &mut f)
+        .expect("a frame after the re-open");
+    drop(late);
 
     let mut cam = XtionSource::open(dummy_cfg()).expect("open Dummy");
     assert_eq!(cam.mode(), dummy_cfg().mode);

@@ -246,9 +246,18 @@ fn map_transport(name: &str, e: TransportError) -> SourceError {
 impl<T: HidTransport> PhidgetImu<T> {
     /// Validates `cfg`, opens the device and sends the configuration.
     pub fn open(transport: T, cfg: PhidgetConfig) -> Result<Self, SourceError> {
+        let mut imu = PhidgetImu::closed(transport, cfg)?;
+        imu.connect()?;
+        Ok(imu)
+    }
+
+    /// Validates `cfg` but does not open: the first read reports `Disconnected`, so a
+    /// [`crate::reconnect::Reconnecting`] wrapper opens it once the board is plugged in
+    /// (a daemon started before its devices).
+    pub fn closed(transport: T, cfg: PhidgetConfig) -> Result<Self, SourceError> {
         let name = device_label(cfg.serial.as_deref());
         let r_body_raw = cfg.validate().map_err(|m| SourceError::device(&name, m))?;
-        let mut imu = PhidgetImu {
+        Ok(PhidgetImu {
             transport,
             decim: Decimator::new(cfg.data_interval_ms / SAMPLE_PERIOD_MS),
             cfg,
@@ -262,9 +271,7 @@ impl<T: HidTransport> PhidgetImu<T> {
             last_report_host: None,
             outage_from: None,
             stats: PhidgetStats::default(),
-        };
-        imu.connect()?;
-        Ok(imu)
+        })
     }
 
     pub fn stats(&self) -> PhidgetStats {

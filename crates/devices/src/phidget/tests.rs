@@ -300,3 +300,29 @@ fn replug_mid_stream_resends_the_config_and_counts_the_gap() {
     assert_eq!(ev.last(), Some(&LinkEvent::Recovered { attempts: 1 }));
     assert_eq!(src.sleeper().slept, [Duration::from_millis(100)]);
 }
+
+#[test]
+fn a_source_started_before_its_device_opens_it_when_it_appears() {
+    let cfg = no_zero();
+    let mut tr = Trace::default();
+    // The board is plugged in 3 s after the daemon started.
+    handshake(&mut tr, 3000 * MS, 0x0402, 40, &cfg);
+    for k in 1..=3i64 {
+        let b = encode_int16((k * 4) as u16, &[raw(-1.0, 0.0, None)], 40);
+        tr.push(MonoTime(3000 * MS + k * 4 * MS), TraceEvent::In(b));
+    }
+    let imu = PhidgetImu::closed(TraceTransport::new(tr), cfg).unwrap();
+    let mut src = Reconnecting::new(imu, Backoff::default(), RecordingSleeper::default(), 5);
+    let (s, errs) = drain(&mut src);
+    assert_eq!(s.len(), 3);
+    assert!(
+        matches!(&errs[..], [SourceError::Disconnected { detail, .. }] if detail.contains("not open")),
+        "{errs:?}"
+    );
+    assert_eq!(src.inner().stats().reconnects, 1);
+    assert_eq!(
+        src.inner().stats().outage_samples,
+        0,
+        "no stream before the first open"
+    );
+}
