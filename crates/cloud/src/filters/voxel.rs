@@ -183,10 +183,14 @@ impl VoxelGrid {
         let mut run_n = 0u32;
         let mut used = 0;
         for (p, s) in points.iter().zip(skip) {
-            if s != 0 || !is_finite(p) {
+            if s != 0 {
                 continue;
             }
-            let key = self.pack(p)?;
+            let key = match self.pack_fast(p) {
+                Some(key) => key,
+                None if !is_finite(p) => continue,
+                None => return None,
+            };
             if key != run_key {
                 self.flush(run_key, run, run_n);
                 (run_key, run, run_n) = (key, [0.0; 3], 0);
@@ -215,7 +219,33 @@ impl VoxelGrid {
         a.count += n;
     }
 
+    /// The packed key of `p`, for the hot loop: one range test in the float domain (which also
+    /// rejects NaN and infinities), then plain conversions. `None` for points outside the
+    /// packed range or not finite; the caller tells the two apart.
     #[inline]
+    fn pack_fast(&self, p: &Point) -> Option<u64> {
+        const LIM: f32 = AXIS_BIAS as f32;
+        let s = [
+            p.x * self.inv_leaf,
+            p.y * self.inv_leaf,
+            p.z * self.inv_leaf,
+        ];
+        let ok = (s[0] >= -LIM) & (s[0] < LIM) & (s[1] >= -LIM) & (s[1] < LIM);
+        if !(ok & (s[2] >= -LIM) & (s[2] < LIM)) {
+            return None;
+        }
+        let biased = |v: f32| {
+            // SAFETY: -2^20 <= v < 2^20 (checked above), so v is finite and its truncation
+            // fits an i32.
+            let t: i32 = unsafe { v.to_int_unchecked() };
+            // floor = truncation, minus one for negative non-integers (see floor_to_i64).
+            (t - ((t as f32) > v) as i32 + AXIS_BIAS as i32) as u64
+        };
+        Some(biased(s[2]) << (2 * AXIS_BITS) | biased(s[1]) << AXIS_BITS | biased(s[0]))
+    }
+
+    /// Reference packing through [`Self::axis_index`], to test [`Self::pack_fast`] against.
+    #[cfg(test)]
     fn pack(&self, p: &Point) -> Option<u64> {
         let biased = |c: f32| {
             let b = self.axis_index(c) + AXIS_BIAS;
@@ -477,6 +507,29 @@ mod tests {
         assert!(close(&out.points[0], [-0.05, 0.05, 0.05]));
         assert!(close(&out.points[1], [0.05, 0.05, 0.05]));
         assert!(close(&out.points[2], [1.0e6, 0.0, 0.0]));
+    }
+
+    #[test]
+    fn fast_packing_agrees_with_the_reference() {
+        let vg = VoxelGrid::new(0.05);
+        let lim = AXIS_BIAS as f32 * 0.05;
+        for p in [
+            Point::new(0.0, -0.0, 2.3),
+            Point::new(-0.025, -1e-9, 1e-9),
+            Point::new(lim * 0.999, -lim, 0.0),
+            Point::new(-1.234, 5.678, 3.3),
+        ] {
+            assert_eq!(vg.pack_fast(&p), vg.pack(&p), "{p:?}");
+            assert!(vg.pack_fast(&p).is_some());
+        }
+        for p in [
+            Point::new(lim, 0.0, 0.0),
+            Point::new(0.0, -lim * 1.001, 0.0),
+            Point::new(f32::NAN, 0.0, 0.0),
+            Point::new(0.0, 0.0, f32::NEG_INFINITY),
+        ] {
+            assert_eq!(vg.pack_fast(&p), None, "{p:?}");
+        }
     }
 
     #[test]
