@@ -149,18 +149,24 @@ impl EdgeFilter {
         // Depths with a one-pixel NaN border, so every pixel has all 8 neighbours and the
         // loops need no border cases (a NaN neighbour never counts).
         let pw = w + 2;
-        self.z.clear();
-        self.z.resize(pw * (h + 2), f32::NAN);
+        // Only the interior is rewritten per call: the border is never written, so it stays NaN
+        // while the image size does not change.
+        if self.z.len() != pw * (h + 2) {
+            self.z.clear();
+            self.z.resize(pw * (h + 2), f32::NAN);
+        }
         for (row, dst) in input
             .points
             .chunks_exact(w)
             .zip(self.z.chunks_exact_mut(pw).skip(1))
         {
             for (d, p) in dst[1..=w].iter_mut().zip(row) {
-                *d = if is_finite(p) { p.z } else { f32::NAN };
+                // z for a finite point (adding exact zeros), NaN as soon as any coordinate is
+                // NaN or infinite (x - x is then NaN): `is_finite` without branches.
+                *d = p.z + ((p.x - p.x) + (p.y - p.y) + (p.z - p.z));
             }
         }
-        self.drop.clear();
+        // Every entry is written by mark_row below.
         self.drop.resize(w * h, 0);
         let p = &self.params;
         let (abs, rel, min_jumps) = (p.max_jump_abs_m, p.max_jump_rel, p.min_jumps.max(1));
@@ -289,6 +295,30 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(eight.apply(&c, &mut out), 2);
+    }
+
+    #[test]
+    fn partially_invalid_points_count_as_no_data() {
+        // 3x3 at 1 m; the centre has a NaN x (no data), a corner an infinite z. Neither is an
+        // edge nor makes its neighbours edges.
+        let mut c = depth_cloud(3, &[1.0; 9]);
+        c.points[4].x = f32::NAN;
+        c.points[0].z = f32::INFINITY;
+        let mut f = EdgeFilter::new(EdgeFilterParams {
+            neighbourhood: Neighbourhood::Eight,
+            ..Default::default()
+        });
+        let mut out = PointCloud::new();
+        assert_eq!(f.apply(&c, &mut out), 0);
+        assert_eq!(f.apply_and_remove_nan(&c, &mut out), (2, 0));
+        // Same size again: the NaN border left from the first call is still valid.
+        assert_eq!(
+            f.apply(
+                &depth_cloud(3, &[1.0, 1.0, 1.0, 1.0, 3.0, 1.0, 1.0, 1.0, 1.0]),
+                &mut out
+            ),
+            9
+        );
     }
 
     #[test]
