@@ -162,8 +162,8 @@ impl EdgeFilter {
         {
             for (d, p) in dst[1..=w].iter_mut().zip(row) {
                 // z for a finite point (adding exact zeros), NaN as soon as any coordinate is
-                // NaN or infinite (x - x is then NaN): `is_finite` without branches.
-                *d = p.z + ((p.x - p.x) + (p.y - p.y) + (p.z - p.z));
+                // NaN or infinite (inf * 0 and NaN * 0 are NaN): `is_finite` without branches.
+                *d = p.z + (p.x * 0.0 + p.y * 0.0 + p.z * 0.0);
             }
         }
         // Every entry is written by mark_row below.
