@@ -22,6 +22,15 @@ pub struct DevicesArgs {
     #[cfg(feature = "hid")]
     #[arg(long, value_name = "SECONDS")]
     pub watch: Option<u64>,
+    /// Record the PhidgetSpatial's raw HID traffic (open/configure handshake included, default
+    /// settings) into this trace file (tests/traces/README.md format); feature `hid`.
+    #[cfg(feature = "hid")]
+    #[arg(long, value_name = "FILE")]
+    pub record_imu: Option<PathBuf>,
+    /// How long to record, seconds.
+    #[cfg(feature = "hid")]
+    #[arg(long, value_name = "SECONDS", default_value_t = 10)]
+    pub record_seconds: u64,
 }
 
 /// The report text. Nothing plugged in is not an error.
@@ -64,6 +73,10 @@ pub fn report(args: &DevicesArgs) -> anyhow::Result<String> {
 pub fn run(args: DevicesArgs) -> anyhow::Result<()> {
     print!("{}", report(&args)?);
     #[cfg(feature = "hid")]
+    if let Some(path) = &args.record_imu {
+        record_imu(path, args.record_seconds)?;
+    }
+    #[cfg(feature = "hid")]
     if let Some(secs) = args.watch {
         println!("watching USB hotplug for {secs} s (Ctrl-C to stop)");
         maploc_devices::hid::watch_hotplug(std::time::Duration::from_secs(secs), |e| {
@@ -71,6 +84,40 @@ pub fn run(args: DevicesArgs) -> anyhow::Result<()> {
         })
         .map_err(anyhow::Error::msg)?;
     }
+    Ok(())
+}
+
+/// Records the board's traffic through the real driver, so the trace replays strictly.
+#[cfg(feature = "hid")]
+fn record_imu(path: &std::path::Path, seconds: u64) -> anyhow::Result<()> {
+    use maploc_devices::hid::HidrawTransport;
+    use maploc_devices::phidget::trace::RecordingTransport;
+    use maploc_devices::phidget::{PhidgetConfig, PhidgetImu};
+    use maploc_devices::{ImuSource, SourceError};
+    use std::time::{Duration, Instant};
+
+    let name = path.display().to_string();
+    let rec = RecordingTransport::new(HidrawTransport::new(None), &name);
+    println!(
+        "recording the PhidgetSpatial for {seconds} s into {name}; keep it still for the first 2 s"
+    );
+    let mut imu = PhidgetImu::open(rec, PhidgetConfig::default())?;
+    let start = Instant::now();
+    let mut n = 0u64;
+    while start.elapsed() < Duration::from_secs(seconds) {
+        match imu.next_sample(Duration::from_millis(100)) {
+            Ok(_) => n += 1,
+            Err(SourceError::Timeout { .. }) => {}
+            Err(e) => {
+                println!("stopped early: {e}");
+                break;
+            }
+        }
+    }
+    imu.transport()
+        .save(path)
+        .with_context(|| format!("writing the trace {name}"))?;
+    println!("{n} samples; {:?}", imu.stats());
     Ok(())
 }
 
@@ -87,6 +134,10 @@ mod tests {
             group_file: root.join("group"),
             #[cfg(feature = "hid")]
             watch: None,
+            #[cfg(feature = "hid")]
+            record_imu: None,
+            #[cfg(feature = "hid")]
+            record_seconds: 10,
         }
     }
 
@@ -98,6 +149,10 @@ mod tests {
             group_file: "/etc/group".into(),
             #[cfg(feature = "hid")]
             watch: None,
+            #[cfg(feature = "hid")]
+            record_imu: None,
+            #[cfg(feature = "hid")]
+            record_seconds: 10,
         })
         .unwrap();
         assert!(
