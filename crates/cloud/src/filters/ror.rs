@@ -162,6 +162,36 @@ mod tests {
         }
     }
 
+    proptest::proptest! {
+        #[test]
+        fn agrees_with_brute_force_counting(
+            pts in proptest::collection::vec((0.0f32..1.0, 0.0f32..1.0, 0.0f32..1.0), 1..120),
+            radius in 0.05f32..0.4,
+            min in 0usize..6,
+        ) {
+            let input = PointCloud::from_points(
+                pts.iter().map(|&(x, y, z)| Point::new(x, y, z)).collect(),
+            );
+            let mut out = PointCloud::new();
+            RadiusOutlierRemoval::new(radius, min).apply(&input, &mut out);
+            let r2 = sq_radius_f32(radius);
+            let expected: Vec<Point> = input
+                .points
+                .iter()
+                .enumerate()
+                .filter(|(i, p)| {
+                    let others = input.points.iter().enumerate().filter(|(j, q)| {
+                        let d = [p.x - q.x, p.y - q.y, p.z - q.z];
+                        j != i && d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= r2
+                    });
+                    others.count() >= min
+                })
+                .map(|(_, p)| *p)
+                .collect();
+            proptest::prop_assert_eq!(out.points, expected);
+        }
+    }
+
     #[test]
     fn squared_radius_rounds_down() {
         for r in [0.06f32, 0.1, 0.3, 1.0, 0.05] {

@@ -204,6 +204,36 @@ mod tests {
         assert!(out.is_empty());
     }
 
+    proptest::proptest! {
+        #[test]
+        fn mean_distances_agree_with_brute_force(
+            pts in proptest::collection::vec((0.0f32..1.0, 0.0f32..1.0, 0.0f32..1.0), 2..80),
+            k in 1usize..10,
+        ) {
+            let input = PointCloud::from_points(
+                pts.iter().map(|&(x, y, z)| Point::new(x, y, z)).collect(),
+            );
+            let mut sor = StatisticalOutlierRemoval::new(k, 1.0);
+            let mut out = PointCloud::new();
+            sor.apply(&input, &mut out);
+            for (i, p) in input.points.iter().enumerate() {
+                let mut d: Vec<f32> = input
+                    .points
+                    .iter()
+                    .map(|q| {
+                        let e = [p.x - q.x, p.y - q.y, p.z - q.z];
+                        e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+                    })
+                    .collect();
+                d.sort_by(f32::total_cmp);
+                let n = k.min(d.len() - 1);
+                let mean = d[1..=n].iter().map(|&s| (s as f64).sqrt()).sum::<f64>() / n as f64;
+                proptest::prop_assert!((sor.mean_distances()[i] as f64 - mean).abs() < 1e-6);
+            }
+            proptest::prop_assert!(out.len() <= input.len());
+        }
+    }
+
     #[test]
     fn repeated_use_keeps_buffers() {
         let mut pts = line(200, 0.01);
