@@ -106,19 +106,13 @@ impl Model {
         x.q *= d_rot;
         x.q.renormalize_fast();
 
-        let mut fm = Cov15::identity();
-        fm.fixed_view_mut::<3, 3>(ROT, ROT)
-            .copy_from(&d_rot.to_rotation_matrix().into_inner().transpose());
-        fm.fixed_view_mut::<3, 3>(ROT, BG)
-            .copy_from(&(Matrix3::identity() * -dt));
-        fm.fixed_view_mut::<3, 3>(POS, VEL)
-            .copy_from(&(Matrix3::identity() * dt));
-        fm.fixed_view_mut::<3, 3>(VEL, ROT)
-            .copy_from(&(-(r * hat(&a_b)) * dt));
-        fm.fixed_view_mut::<3, 3>(VEL, BA).copy_from(&(-r * dt));
-        fm.fixed_view_mut::<3, 3>(VEL, GRAV)
-            .copy_from(&(Matrix3::identity() * dt));
-        let mut pn = fm * f.p * fm.transpose();
+        let blocks = Blocks {
+            rt: d_rot.to_rotation_matrix().into_inner().transpose(),
+            r,
+            m: -(r * hat(&a_b)) * dt,
+            dt,
+        };
+        let mut pn = propagate_covariance(&f.p, &blocks);
         for i in 0..3 {
             pn[(ROT + i, ROT + i)] += self.sg2 * dt;
             pn[(VEL + i, VEL + i)] += self.sa2 * dt;
@@ -128,6 +122,55 @@ impl Model {
         f.p = (pn + pn.transpose()) * 0.5;
         f.x.t = t;
     }
+}
+
+/// The non-identity blocks of the error-state transition F (see [`transition`]).
+struct Blocks {
+    /// Exp(omega dt)^T.
+    rt: Matrix3<f64>,
+    /// MAP_R_IMU.
+    r: Matrix3<f64>,
+    /// -R [a]x dt.
+    m: Matrix3<f64>,
+    dt: f64,
+}
+
+/// The dense transition matrix (reference for the sparse product, and for tests):
+/// rot' = Rt rot - dt bg; pos' = pos + dt vel; vel' = vel + M rot - R dt ba + dt g.
+#[cfg(test)]
+fn transition(b: &Blocks) -> Cov15 {
+    let mut fm = Cov15::identity();
+    fm.fixed_view_mut::<3, 3>(ROT, ROT).copy_from(&b.rt);
+    fm.fixed_view_mut::<3, 3>(ROT, BG)
+        .copy_from(&(Matrix3::identity() * -b.dt));
+    fm.fixed_view_mut::<3, 3>(POS, VEL)
+        .copy_from(&(Matrix3::identity() * b.dt));
+    fm.fixed_view_mut::<3, 3>(VEL, ROT).copy_from(&b.m);
+    fm.fixed_view_mut::<3, 3>(VEL, BA).copy_from(&(-b.r * b.dt));
+    fm.fixed_view_mut::<3, 3>(VEL, GRAV)
+        .copy_from(&(Matrix3::identity() * b.dt));
+    fm
+}
+
+/// Applies F on the left to the 3-row blocks of `p` (columns untouched): only the rotation,
+/// position and velocity rows change. About a quarter of the dense F P F^T cost.
+fn left_apply(p: &Cov15, b: &Blocks) -> Cov15 {
+    let mut a = *p;
+    let row = |i: usize| p.fixed_rows::<3>(i).into_owned();
+    let (rot, vel, ba, bg, g) = (row(ROT), row(VEL), row(BA), row(BG), row(GRAV));
+    a.fixed_rows_mut::<3>(ROT)
+        .copy_from(&(b.rt * &rot - bg * b.dt));
+    a.fixed_rows_mut::<3>(POS)
+        .copy_from(&(row(POS) + vel.clone() * b.dt));
+    a.fixed_rows_mut::<3>(VEL)
+        .copy_from(&(vel + b.m * &rot - (b.r * b.dt) * &ba + g * b.dt));
+    a
+}
+
+/// F P F^T using the sparsity of F: F (F P)^T, P symmetric.
+fn propagate_covariance(p: &Cov15, b: &Blocks) -> Cov15 {
+    let a = left_apply(p, b);
+    left_apply(&a.transpose(), b)
 }
 
 /// Measurement Jacobian of a pose fix (right perturbation, translation in IMU axes).
@@ -273,6 +316,31 @@ mod tests {
             ),
         };
         (model, f)
+    }
+
+    #[test]
+    fn sparse_covariance_propagation_equals_the_dense_product() {
+        let mut p = Cov15::zeros();
+        for i in 0..N {
+            for j in 0..N {
+                p[(i, j)] = ((i * 7 + j * 3) % 11) as f64 * 0.01 + if i == j { 1.0 } else { 0.0 };
+            }
+        }
+        let p = (p + p.transpose()) * 0.5;
+        let r = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1)
+            .to_rotation_matrix()
+            .into_inner();
+        let b = Blocks {
+            rt: UnitQuaternion::from_euler_angles(0.01, 0.02, -0.03)
+                .to_rotation_matrix()
+                .into_inner(),
+            r,
+            m: -(r * hat(&Vector3::new(0.5, -1.0, 9.8))) * 0.004,
+            dt: 0.004,
+        };
+        let f = transition(&b);
+        let dense = f * p * f.transpose();
+        assert!((propagate_covariance(&p, &b) - dense).norm() < 1e-12);
     }
 
     #[test]

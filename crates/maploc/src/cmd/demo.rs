@@ -17,8 +17,9 @@ pub struct DemoArgs {
     /// Output directory for the trajectories, summaries, result maps and plots.
     #[arg(long, default_value = "maploc-demo")]
     pub out: PathBuf,
-    /// Simulated flight duration, seconds.
-    #[arg(long, default_value_t = 10.0)]
+    /// Simulated flight duration, seconds (thesis mode, at ~20x the ESKF's cost per frame,
+    /// dominates the run time).
+    #[arg(long, default_value_t = 6.0)]
     pub duration: f64,
     /// Simulator seed.
     #[arg(long, default_value_t = 1)]
