@@ -159,11 +159,11 @@ fn left_apply(p: &Cov15, b: &Blocks) -> Cov15 {
     let row = |i: usize| p.fixed_rows::<3>(i).into_owned();
     let (rot, vel, ba, bg, g) = (row(ROT), row(VEL), row(BA), row(BG), row(GRAV));
     a.fixed_rows_mut::<3>(ROT)
-        .copy_from(&(b.rt * &rot - bg * b.dt));
+        .copy_from(&(b.rt * rot - bg * b.dt));
     a.fixed_rows_mut::<3>(POS)
-        .copy_from(&(row(POS) + vel.clone() * b.dt));
+        .copy_from(&(row(POS) + vel * b.dt));
     a.fixed_rows_mut::<3>(VEL)
-        .copy_from(&(vel + b.m * &rot - (b.r * b.dt) * &ba + g * b.dt));
+        .copy_from(&(vel + b.m * rot - (b.r * b.dt) * ba + g * b.dt));
     a
 }
 
