@@ -1,14 +1,18 @@
 //! Budget benchmark: one voxelized VGA frame (leaf 0.05 m) against a ~100k-point map,
-//! starting 10 cm / 5 deg off, point-to-plane with the default parameters (ICP step only).
+//! starting 10 cm / 5 deg off, point-to-plane with the default parameters (ICP step only);
+//! for comparison the same with k-d tree correspondences, and PCL point-to-point with the
+//! thesis' working settings. Times are the thread's CPU time (see cpu_time.rs).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
+mod cpu_time;
 
 use common::*;
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::measurement::Measurement;
+use criterion::{criterion_main, Criterion};
 use maploc_register::*;
 
-fn bench(c: &mut Criterion) {
+fn bench<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let scene = furnished_room();
     let map_cloud = surface_map(&scene, 0.037, None);
     let map = MapIndex::build(&map_cloud, &MapIndexParams::default()).unwrap();
@@ -58,9 +62,13 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group! {
-    name = benches;
-    config = Criterion::default().sample_size(20);
-    targets = bench
+fn benches() {
+    let base = Criterion::default().sample_size(20).configure_from_args();
+    if cpu_time::use_wall_clock() {
+        bench(&mut base.with_measurement(criterion::measurement::WallTime));
+    } else {
+        bench(&mut base.with_measurement(cpu_time::ThreadCpuTime));
+    }
 }
+
 criterion_main!(benches);

@@ -11,6 +11,28 @@
 //!   `T * exp([phi; rho])` (rotation first, then translation, in the source's axes).
 //!
 //! Units: metres and radians; map and source points are f32 like [`maploc_geom::PointCloud`].
+//!
+//! # How the point-to-plane default meets its budget (~8k-point frame, 100k-point map)
+//! - **Correspondences in O(1)**: [`NearestGrid`] stores, per 3 cm cell of the padded map box,
+//!   the map point nearest the cell centre (an exact Euclidean distance transform, built once);
+//!   a query takes the best of the 8 cells around it and then descends greedily on the map's
+//!   8-nearest-neighbour graph, which makes it the exact nearest neighbour for >99.9 % of
+//!   queries on a real-sized room (thin shelf boards defeat a grid alone). The k-d tree remains
+//!   for point-to-point (PCL semantics) and as [`Search::KdTree`].
+//! - **Sampling**: coarse iterations use `max_source_points` (1500) evenly strided points;
+//!   iterations at the final gate use every point (the sample's noise would bias the result).
+//! - **Few iterations**: a coarse-to-fine gate (1 m, x0.6 per iteration, down to 0.1 m) with the
+//!   Geman-McClure scale tied to it, early termination on a 0.1 mm / 0.006 deg update, a trust
+//!   region on each step, and a degeneracy-aware update (directions weaker than 1e-4 of the
+//!   strongest are not moved).
+//! - **Weights**: residuals are down-weighted as `1 / (1 + (range / 2.5 m)^4)`, the variance
+//!   growth of structured-light depth noise.
+//!
+//! # Known limits
+//! Local registration: on the simulator's furnished room (shelves of 2 cm boards 0.42 m apart,
+//! little floor in view) about 60 % of frames reach 5 mm / 0.2 deg from up to 10 cm / 5 deg and
+//! some converge to a neighbouring minimum along the vertical (tests/sim_property.rs). Gate the
+//! results (inlier ratio, degeneracy, consistency with the prediction) before using them.
 
 // Negated comparisons such as `!(x > 0.0)` are deliberate throughout: they also reject NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
