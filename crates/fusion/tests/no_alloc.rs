@@ -5,17 +5,30 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use common::*;
 use maploc_fusion::{Init, Localizer, LocalizerParams};
 
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // Per thread: the tests of this binary run in parallel.
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+fn count() {
+    // try_with: no panic if a thread allocates while its TLS is being torn down.
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.alloc(l) }
     }
@@ -24,7 +37,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.realloc(p, l, n) }
     }
@@ -56,7 +69,7 @@ fn steady_state_imu_and_frame_steps_do_not_allocate() {
     let mut counted = (0usize, 0usize); // (allocations in steady state, steps counted)
     for (k, r) in seq.imu.iter().enumerate() {
         let steady = k > seq.imu.len() / 2;
-        let before = ALLOCS.load(Ordering::Relaxed);
+        let before = allocs();
         while frames.peek().is_some_and(|fr| fr.t <= r.sample.t) {
             let c = loc.on_frame(frames.next().unwrap());
             pending.push_back((k + lag, c));
@@ -67,7 +80,7 @@ fn steady_state_imu_and_frame_steps_do_not_allocate() {
         }
         loc.on_imu(r);
         if steady {
-            counted.0 += ALLOCS.load(Ordering::Relaxed) - before;
+            counted.0 += allocs() - before;
             counted.1 += 1;
         }
     }
@@ -76,5 +89,49 @@ fn steady_state_imu_and_frame_steps_do_not_allocate() {
         counted.0, 0,
         "allocations in {} steady-state steps",
         counted.1
+    );
+}
+
+#[test]
+fn real_filter_chain_and_icp_do_not_allocate_per_frame() {
+    use maploc_fusion::engine::{build_localizer, EngineParams};
+    let sim = maploc_sim::simulate(&maploc_sim::SimConfig::small(
+        maploc_sim::TrajectoryKind::Figure8,
+        1.5,
+    ))
+    .unwrap();
+    let seq = &sim.sequence;
+    // The counter sees this thread's allocations.
+    let b = allocs();
+    let v = std::hint::black_box(vec![1u8; 10]);
+    assert!(allocs() > b);
+    drop(v);
+    let mut loc = build_localizer(
+        &LocalizerParams::default(),
+        &EngineParams::default(),
+        &sim.map,
+        seq,
+    )
+    .unwrap();
+    let mut frames = seq.frames.iter().peekable();
+    let (mut steady_allocs, mut steady_frames) = (0usize, 0usize);
+    for r in &seq.imu {
+        while frames.peek().is_some_and(|f| f.t <= r.sample.t) {
+            let f = frames.next().unwrap();
+            let warm = f.t.as_secs_f64() > 0.5;
+            let before = allocs();
+            let c = loc.on_frame(f);
+            loc.apply_correction(&c);
+            if warm {
+                steady_allocs += allocs() - before;
+                steady_frames += 1;
+            }
+        }
+        loc.on_imu(r);
+    }
+    assert!(steady_frames > 20);
+    assert_eq!(
+        steady_allocs, 0,
+        "allocations over {steady_frames} steady-state frames"
     );
 }
