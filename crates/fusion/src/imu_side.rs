@@ -105,7 +105,8 @@ pub fn gravity_in_map(params: &LocalizerParams, init: &Init) -> Result<Vector3<f
                 .into(),
         );
     }
-    let f = rest.iter().map(|r| r.sample.accel).sum::<Vector3<f64>>() / rest.len() as f64;
+    let ba = params.eskf.initial_accel_bias.map(Vector3::from).unwrap_or_default();
+    let f = rest.iter().map(|r| r.sample.accel).sum::<Vector3<f64>>() / rest.len() as f64 - ba;
     if f.norm() < 1.0 {
         return Err(format!(
             "rest recording mean specific force {:.3} m/s^2 is not gravity: is the accelerometer in m/s^2?",
@@ -128,10 +129,11 @@ impl ImuSide {
                 };
                 let n = rest.len().max(1) as f64;
                 let bg = rest.iter().map(|r| r.sample.gyro).sum::<Vector3<f64>>() / n;
+                let ba = params.eskf.initial_accel_bias.map(Vector3::from).unwrap_or_default();
                 let rest_force = if rest.is_empty() {
                     init.origin.rotation.inverse() * -gravity_map
                 } else {
-                    rest.iter().map(|r| r.sample.accel).sum::<Vector3<f64>>() / n
+                    rest.iter().map(|r| r.sample.accel).sum::<Vector3<f64>>() / n - ba
                 };
                 Estimator::Eskf(Box::new(EskfEstimator {
                     model: Model::new(&params.eskf, gravity_map),
@@ -141,7 +143,7 @@ impl ImuSide {
                             p: init.origin.translation.vector,
                             v: Vector3::zeros(),
                             q: init.origin.rotation,
-                            ba: Vector3::zeros(),
+                            ba,
                             bg,
                             g: gravity_map,
                         },

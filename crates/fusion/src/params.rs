@@ -131,6 +131,9 @@ pub struct EskfParams {
     /// Gravity vector in MAP (m/s^2, pointing down). When unset it is derived from the origin
     /// pose and the accelerometer at rest (MAP is never assumed level).
     pub gravity_map: Option<[f64; 3]>,
+    /// Known accelerometer bias (IMU axes, m/s^2), e.g. from a six-position calibration: the
+    /// initial bias estimate, and removed from the rest recording before gravity is derived.
+    pub initial_accel_bias: Option<[f64; 3]>,
     /// Correct delayed fixes at their capture time and re-propagate (true), or apply them as if
     /// they were current (false; only for comparison, it is measurably worse).
     pub delay_compensation: bool,
@@ -152,6 +155,7 @@ impl Default for EskfParams {
             initial_sigma_gyro_bias: 2.0e-3,
             gravity_magnitude: 9.80665,
             gravity_map: None,
+            initial_accel_bias: None,
             delay_compensation: true,
             history_len: 512,
         }

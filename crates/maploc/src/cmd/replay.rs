@@ -35,6 +35,11 @@ pub struct ReplayArgs {
     /// Output directory (default: the map directory).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// IMU calibration file written by `maploc calibrate`: its six-position accelerometer bias
+    /// becomes thesis mode's offsets and the ESKF's initial accelerometer bias (the gyro bias
+    /// comes from the sequence's own rest recording).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
     /// Emulated processing latency of each frame's fix, milliseconds.
     #[arg(long = "latency-ms", default_value_t = 0.0)]
     pub latency_ms: f64,
@@ -275,6 +280,17 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     if let Some(f) = args.filter_size {
         params.thesis.filter_size = f;
     }
+    if let Some(path) = &args.calibration {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the IMU calibration {}", path.display()))?;
+        let cal =
+            maploc_imu::calibration::ImuCalibration::from_toml(&text, &path.display().to_string())?;
+        if let Some(six) = &cal.six_position {
+            let b: [f64; 3] = six.accel_bias.into();
+            params.thesis.six_position_offsets = Some(b);
+            params.eskf.initial_accel_bias = Some(b);
+        }
+    }
     params
         .validate()
         .map_err(anyhow::Error::msg)
@@ -346,6 +362,7 @@ mod tests {
             mode: None,
             config: None,
             out: None,
+            calibration: None,
             latency_ms: 0.0,
         }
     }
@@ -367,6 +384,18 @@ mod tests {
         a.filter_size = Some(99);
         let e = format!("{:#}", run(a).unwrap_err());
         assert!(e.contains("localizer.thesis.filter_size = 99"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_calibration_file_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = args(dir.path());
+        a.calibration = Some(dir.path().join("nope.toml"));
+        let e = format!("{:#}", run(a).unwrap_err());
+        assert!(
+            e.contains("IMU calibration") && e.contains("nope.toml"),
+            "{e}"
+        );
     }
 
     #[test]
