@@ -15,7 +15,7 @@ use super::replay::{evaluate, print_summary, process, trajectory, write_outputs}
 #[derive(Args, Debug)]
 pub struct DemoArgs {
     /// Output directory for the trajectories, summaries, result maps and plots.
-    #[arg(long, default_value = "maploc-demo")]
+    #[arg(long, default_value = "demo-out")]
     pub out: PathBuf,
     /// Simulated flight duration, seconds (thesis mode, at ~20x the ESKF's cost per frame,
     /// dominates the run time).
