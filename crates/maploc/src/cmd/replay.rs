@@ -127,6 +127,21 @@ pub fn process(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    for f in r
+        .frames
+        .iter()
+        .filter(|f| f.verdict.starts_with("rejected"))
+    {
+        tracing::info!(
+            "{label}: frame {} (t = {:.3} s) {} (inlier ratio {:?}, RMSE {:?} m, NIS {:?})",
+            f.index,
+            f.t_capture_s,
+            f.verdict,
+            f.inlier_ratio,
+            f.inlier_rmse,
+            f.nis
+        );
+    }
     Ok(r)
 }
 
