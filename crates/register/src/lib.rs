@@ -22,7 +22,7 @@
 //! - **Sampling**: coarse iterations use `max_source_points` (1500) evenly strided points;
 //!   iterations at the final gate use every point (the sample's noise would bias the result).
 //! - **Few iterations**: a coarse-to-fine gate (1 m, x0.6 per iteration, down to 0.1 m) with the
-//!   Geman-McClure scale tied to it, early termination on a 0.1 mm / 0.006 deg update, a trust
+//!   Geman-McClure scale tied to it, early termination on a 0.3 mm / 0.018 deg update, a trust
 //!   region on each step, and a degeneracy-aware update (directions weaker than 1e-4 of the
 //!   strongest are not moved).
 //! - **Weights**: residuals are down-weighted as `1 / (1 + (range / 2.5 m)^4)`, the variance

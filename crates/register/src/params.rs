@@ -154,9 +154,9 @@ impl Default for IcpParams {
             method: Method::PointToPlane,
             search: Search::VoxelLookup,
             max_iterations: 30,
-            // 0.1 mm and ~0.006 deg per update.
-            transformation_epsilon: 1e-8,
-            transformation_rotation_epsilon: 1.0 - 5e-9,
+            // 0.3 mm and ~0.018 deg per update.
+            transformation_epsilon: 1e-7,
+            transformation_rotation_epsilon: 1.0 - 5e-8,
             euclidean_fitness_epsilon: 1e-5,
             mse_absolute_epsilon: 1e-12,
             max_iterations_similar_transforms: 0,
