@@ -1,9 +1,10 @@
 //! End-to-end tests of the whole system. One module per area; add a `mod` line per file.
 
 mod binary;
-mod pcl_oracle;
-mod map_prepare;
-mod eval_cli;
-mod simulate_cli;
-mod register_cli;
 mod devices_cli;
+mod eval_cli;
+mod map_prepare;
+mod pcl_oracle;
+mod register_cli;
+mod sensors_cli;
+mod simulate_cli;

@@ -24,6 +24,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Trajectory error (ATE, RPE) of an estimate against ground truth, TUM files; as evo.
+    Eval(cmd::eval::EvalArgs),
     /// Prior-map tools.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
@@ -50,6 +52,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let result = match cli.command {
+        Command::Eval(a) => cmd::eval::run(a),
         Command::Map(c) => cmd::map::run(c),
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Ahrs(a) => cmd::ahrs::run(a),

@@ -1,11 +1,12 @@
 //! One module per subcommand.
 
-pub mod map;
-pub mod simulate;
 pub mod ahrs;
-pub mod calibrate;
-pub mod replay;
-pub mod demo;
 pub mod bench;
+pub mod calibrate;
+pub mod demo;
 pub mod devices;
+pub mod eval;
+pub mod map;
 pub mod register;
+pub mod replay;
+pub mod simulate;
