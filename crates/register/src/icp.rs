@@ -24,8 +24,10 @@
 //! Gauss-Newton on SE(3) with right perturbation `T <- T exp([phi; rho])` (rotation first, the
 //! Jacobian of [`crate::diagnostics::plane_jacobian`]), iteratively reweighted by the robust
 //! kernel, with a coarse-to-fine correspondence gate ([`crate::Schedule`]) and the kernel scale
-//! tied to the gate. Correspondences come from the map's dense nearest-point grid (one array
-//! read per point) or the k-d tree, and only from map points with a good normal. The source is
+//! tied to the gate. Correspondences come from the map's dense nearest-point grid refined by a
+//! descent on the neighbour graph ([`MapIndex::nearest_fast`]) or the k-d tree, and only from
+//! map points with a good normal. (The grid cell's candidate alone is off by up to a cell
+//! along the surface: on the simulator's furnished room that biased the optimum by 5-10 mm.) The source is
 //! subsampled to `max_source_points` evenly strided points per iteration. Convergence is
 //! declared only at the final gate.
 
@@ -78,16 +80,12 @@ fn f32s(v: &Vector3<f64>) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
-/// Correspondence lookup for a moved source point: map index.
+/// Correspondence lookup for a moved source point: map index (grid + graph descent, or exact).
 #[inline]
 fn lookup(map: &MapIndex, search: Search, q: &[f32; 3]) -> Option<usize> {
     match search {
         Search::KdTree => Some(map.nearest_exact(q).0),
-        Search::VoxelLookup => map
-            .grid
-            .as_ref()
-            .and_then(|g| g.nearest(q))
-            .map(|i| i as usize),
+        Search::VoxelLookup => map.nearest_fast(q).map(|(i, _)| i),
     }
 }
 

@@ -28,9 +28,9 @@ pub enum Method {
 pub enum Search {
     /// Exact nearest neighbour in the k-d tree (kiddo), as PCL.
     KdTree,
-    /// The map's precomputed dense grid of nearest map points: O(1) per query, approximate by
-    /// up to half a cell diagonal along the surface (harmless for point-to-plane on smooth
-    /// surfaces). See [`crate::grid::NearestGrid`].
+    /// The map's precomputed dense grid of nearest map points (the best of the 8 surrounding
+    /// cells' candidates), refined by greedy descent on the map's neighbour graph: O(1) per
+    /// query and exact on connected surfaces in practice. See [`crate::MapIndex::nearest_fast`].
     VoxelLookup,
 }
 
