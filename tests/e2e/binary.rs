@@ -1,18 +1,22 @@
-//! The `maploc` binary is built and answers `--help`.
+//! The `maploc` binary is built and lists its subcommands.
 
-use std::process::Command;
+use maploc_e2e::{maploc, stdout_ok};
 
 #[test]
 fn maploc_help_lists_subcommands() {
-    let out = Command::new(env!("CARGO"))
-        .args(["run", "-q", "-p", "maploc", "--", "--help"])
-        .output()
-        .expect("cargo runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("Usage"), "{text}");
+    let text = stdout_ok(&maploc(&["--help"]));
+    for sub in [
+        "demo",
+        "replay",
+        "bench",
+        "simulate",
+        "eval",
+        "register",
+        "map",
+        "ahrs",
+        "calibrate",
+        "devices",
+    ] {
+        assert!(text.contains(sub), "`{sub}` missing from --help:\n{text}");
+    }
 }

@@ -6,24 +6,12 @@
 use std::fs;
 use std::os::unix::fs::PermissionsExt;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
+
+use maploc_e2e::stdout_ok as ok_stdout;
 
 fn maploc_devices(args: &[&str]) -> Output {
-    Command::new(env!("CARGO"))
-        .args(["run", "-q", "-p", "maploc", "--", "devices"])
-        .args(args)
-        .output()
-        .expect("cargo runs")
-}
-
-fn ok_stdout(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "status {:?}\nstderr: {}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
+    maploc_e2e::maploc(&[&["devices"], args].concat())
 }
 
 fn roots(dir: &Path) -> Vec<String> {

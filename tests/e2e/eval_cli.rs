@@ -6,32 +6,12 @@
 //! - RPE over 1 s and over 1 m: the same 3 pairs; translation errors 0, 0, 2 sin(5 deg) =
 //!   174.3115 mm (rmse 100.6388 mm), rotation errors 0, 10, 10 deg (rmse 8.1650).
 
-use std::process::{Command, Output};
+use std::process::Output;
 
-use maploc_e2e::fixture;
+use maploc_e2e::{fixture, stderr_failed, stdout_ok};
 
 fn maploc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO"))
-        .args(["run", "-q", "-p", "maploc", "--", "eval"])
-        .args(args)
-        .output()
-        .expect("cargo runs")
-}
-
-fn stdout_ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "status {:?}\nstdout: {}\nstderr: {}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn stderr_failed(out: &Output) -> String {
-    assert!(!out.status.success(), "expected a failure");
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    maploc_e2e::maploc(&[&["eval"], args].concat())
 }
 
 fn small() -> (String, String) {

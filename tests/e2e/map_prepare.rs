@@ -2,41 +2,13 @@
 //! output and its sidecar, the warning for a chain that removes most of the map, and errors
 //! that name the file.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use std::sync::OnceLock;
+use std::path::Path;
+use std::process::Output;
 
 use maploc_formats::pcd::read_pcd;
 
-/// The `maploc` binary of this build profile, built once for all tests of this module (one
-/// `cargo build` instead of a `cargo run` per invocation).
-fn binary() -> &'static Path {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        // The test executable is target/<profile>/deps/e2e-<hash>; the binary is
-        // target/<profile>/maploc.
-        let exe = std::env::current_exe().expect("test executable path");
-        let profile_dir = exe
-            .parent()
-            .and_then(Path::parent)
-            .expect("target/<profile>");
-        let mut build = Command::new(env!("CARGO"));
-        build.args(["build", "-q", "-p", "maploc"]);
-        if profile_dir.file_name().is_some_and(|n| n == "release") {
-            build.arg("--release");
-        }
-        let status = build.status().expect("cargo runs");
-        assert!(status.success(), "cargo build -p maploc failed");
-        profile_dir.join(format!("maploc{}", std::env::consts::EXE_SUFFIX))
-    })
-}
-
 fn maploc(args: &[&str]) -> Output {
-    Command::new(binary())
-        .args(["map", "prepare"])
-        .args(args)
-        .output()
-        .expect("maploc runs")
+    maploc_e2e::maploc(&[&["map", "prepare"], args].concat())
 }
 
 fn raw_map() -> String {

@@ -1,27 +1,12 @@
 //! `maploc register`, run as a user would, on the Stanford bunny pair: the PCL-compatible
 //! point-to-point must print PCL 1.13's own result (tests/fixtures/pcl_icp_bunny/).
 
-use std::process::{Command, Output};
+use std::process::Output;
 
-use maploc_e2e::fixture;
+use maploc_e2e::{fixture, stdout_ok};
 
 fn maploc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO"))
-        .args(["run", "-q", "-p", "maploc", "--", "register"])
-        .args(args)
-        .output()
-        .expect("cargo runs")
-}
-
-fn stdout_ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "status {:?}\nstdout: {}\nstderr: {}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
+    maploc_e2e::maploc(&[&["register"], args].concat())
 }
 
 fn path(rel: &str) -> String {

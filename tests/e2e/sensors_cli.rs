@@ -1,36 +1,12 @@
 //! `maploc ahrs` and `maploc calibrate`, run as a user would, on files with known answers.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
+use maploc_e2e::{maploc, stderr_failed as failed, stdout_ok as ok};
 use maploc_formats::sequence::{read_imu_file, write_imu_file};
 use maploc_geom::{ImuRecord, ImuSample, MonoTime};
 use maploc_imu::ImuCalibration;
 use nalgebra::{UnitQuaternion, Vector3};
-
-fn maploc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO"))
-        .args(["run", "-q", "-p", "maploc", "--"])
-        .args(args)
-        .output()
-        .expect("cargo runs")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "status {:?}\nstdout: {}\nstderr: {}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn failed(out: &Output) -> String {
-    assert!(!out.status.success(), "expected a failure");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")

@@ -1,14 +1,10 @@
 //! `maploc simulate`, run as a user would: a tiny sequence written, read back with the
 //! sequence reader, and its argument errors.
 
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn maploc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO"))
-        .args(["run", "-q", "-p", "maploc", "--", "simulate"])
-        .args(args)
-        .output()
-        .expect("cargo runs")
+    maploc_e2e::maploc(&[&["simulate"], args].concat())
 }
 
 #[test]
