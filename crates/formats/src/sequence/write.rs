@@ -172,6 +172,32 @@ impl SequenceWriter {
         (t - zero) as f64 * 1e-6
     }
 
+    /// Appends every frame and IMU record of `seq` interleaved in time order, as a recorder
+    /// writes them; `on_entry` runs after each entry (for a progress bar).
+    pub fn append_interleaved(
+        &mut self,
+        seq: &Sequence,
+        mut on_entry: impl FnMut(),
+    ) -> Result<(), SequenceError> {
+        let (mut i, mut j) = (0, 0);
+        while i < seq.frames.len() || j < seq.imu.len() {
+            let frame_next = match (seq.frames.get(i), seq.imu.get(j)) {
+                (Some(f), Some(r)) => f.t <= r.sample.t,
+                (Some(_), None) => true,
+                _ => false,
+            };
+            if frame_next {
+                self.append_frame(&seq.frames[i])?;
+                i += 1;
+            } else {
+                self.append_imu(&seq.imu[j])?;
+                j += 1;
+            }
+            on_entry();
+        }
+        Ok(())
+    }
+
     /// Writes the frame's cloud as `clouds/cloud_<k>.pcd` and appends its index line.
     pub fn append_frame(&mut self, frame: &CloudFrame) -> Result<(), SequenceError> {
         check_order(&self.dir.join(files::CLOUDS), self.last_frame_t, frame.t)?;
@@ -383,22 +409,7 @@ pub fn write_sequence(
     seq: &Sequence,
 ) -> Result<SequenceCounts, SequenceError> {
     let mut w = SequenceWriter::create(map_dir, n)?.with_zero(MonoTime::ZERO);
-    // Interleave in time order, as a recorder would.
-    let (mut i, mut j) = (0, 0);
-    while i < seq.frames.len() || j < seq.imu.len() {
-        let frame_next = match (seq.frames.get(i), seq.imu.get(j)) {
-            (Some(f), Some(r)) => f.t <= r.sample.t,
-            (Some(_), None) => true,
-            _ => false,
-        };
-        if frame_next {
-            w.append_frame(&seq.frames[i])?;
-            i += 1;
-        } else {
-            w.append_imu(&seq.imu[j])?;
-            j += 1;
-        }
-    }
+    w.append_interleaved(seq, || {})?;
     w.write_origin(&seq.origin)?;
     w.write_calibration(&seq.calibration)?;
     if !seq.ground_truth.is_empty() {

@@ -223,23 +223,7 @@ pub fn write_output(out_dir: &Path, n: u32, out: &SimOutput, ascii: bool) -> any
         .with_zero(maploc_geom::MonoTime::ZERO)
         .with_encoding(encoding);
     let writing = bar((seq.frames.len() + seq.imu.len()) as u64, "writing");
-    // Interleaved in time order, as the recorder writes.
-    let (mut i, mut j) = (0, 0);
-    while i < seq.frames.len() || j < seq.imu.len() {
-        let frame_next = match (seq.frames.get(i), seq.imu.get(j)) {
-            (Some(f), Some(r)) => f.t <= r.sample.t,
-            (Some(_), None) => true,
-            _ => false,
-        };
-        if frame_next {
-            w.append_frame(&seq.frames[i])?;
-            i += 1;
-        } else {
-            w.append_imu(&seq.imu[j])?;
-            j += 1;
-        }
-        writing.inc(1);
-    }
+    w.append_interleaved(seq, || writing.inc(1))?;
     w.write_origin(&seq.origin)?;
     w.write_calibration(&seq.calibration)?;
     w.write_ground_truth(&seq.ground_truth)?;
