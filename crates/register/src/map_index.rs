@@ -11,11 +11,15 @@ use crate::error::RegisterError;
 use crate::grid::{GridParams, NearestGrid};
 use crate::normals::{pca_normal, NormalQuality};
 
+mod cell_knn;
+use cell_knn::CellKnn;
+
 /// How the map is indexed.
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MapIndexParams {
-    /// Neighbours (k nearest, the point included) for each normal.
+    /// Neighbours (k nearest, the point included) for each normal. Ties at the k-th
+    /// distance (common on lattice-sampled maps) go to the lower map index.
     pub normal_neighbours: usize,
     /// Neighbours farther than this are not used for the normal, m.
     pub normal_radius_m: f32,
@@ -100,33 +104,45 @@ impl MapIndex {
         }
         let tree = ImmutableKdTree::new_from_slice(&points);
 
-        let k = NonZeroUsize::new(params.normal_neighbours.min(points.len()))
-            .unwrap_or(NonZeroUsize::MIN);
+        let k = params.normal_neighbours.max(GRAPH_K + 1).min(points.len());
         let r2 = params.normal_radius_m * params.normal_radius_m;
-        let mut neigh = Vec::with_capacity(k.get());
-        let mut normals = Vec::with_capacity(points.len());
-        let mut normal_ok = Vec::with_capacity(points.len());
+        let mut normals = vec![[0.0f32; 3]; points.len()];
+        let mut normal_ok = vec![false; points.len()];
+        let mut graph = vec![[0u32; GRAPH_K]; points.len()];
         let mut stats = NormalStats::default();
-        let mut graph = Vec::with_capacity(points.len());
-        let k = NonZeroUsize::new(k.get().max(GRAPH_K + 1).min(points.len())).unwrap_or(k);
-        for (i, p) in points.iter().enumerate() {
+        // One exact k-NN query per point gives both the normal's neighbourhood and the graph
+        // links; the cell list answers almost all of them, the k-d tree the rest.
+        let cells = CellKnn::build(&points, knn_cell_size(&points, &tree, k));
+        let mut neigh = Vec::with_capacity(params.normal_neighbours);
+        let mut best = Vec::with_capacity(k);
+        let mut fallback = Vec::new();
+        cells.for_each_knn(k, &mut best, |i, knn| {
+            let knn = match knn {
+                Some(knn) => knn,
+                None => {
+                    fallback.clear();
+                    let kk = NonZeroUsize::new(k).unwrap_or(NonZeroUsize::MIN);
+                    fallback.extend(
+                        tree.nearest_n::<SquaredEuclidean>(&points[i], kk)
+                            .into_iter()
+                            .map(|nn| (nn.distance, nn.item as u32)),
+                    );
+                    &fallback
+                }
+            };
             neigh.clear();
             let mut links = [i as u32; GRAPH_K];
             let mut nl = 0;
-            for (rank, nn) in tree
-                .nearest_n::<SquaredEuclidean>(p, k)
-                .into_iter()
-                .enumerate()
-            {
-                if rank < params.normal_neighbours && nn.distance <= r2 {
-                    neigh.push(points[nn.item as usize]);
+            for (rank, &(d2, j)) in knn.iter().enumerate() {
+                if rank < params.normal_neighbours && d2 <= r2 {
+                    neigh.push(points[j as usize]);
                 }
-                if nn.item as usize != i && nl < GRAPH_K {
-                    links[nl] = nn.item as u32;
+                if j as usize != i && nl < GRAPH_K {
+                    links[nl] = j;
                     nl += 1;
                 }
             }
-            graph.push(links);
+            graph[i] = links;
             let (n, q) = pca_normal(
                 &neigh,
                 params.min_normal_neighbours,
@@ -138,9 +154,9 @@ impl MapIndex {
                 NormalQuality::Collinear => stats.collinear += 1,
                 NormalQuality::NotPlanar => stats.not_planar += 1,
             }
-            normals.push(n);
-            normal_ok.push(q == NormalQuality::Good);
-        }
+            normals[i] = n;
+            normal_ok[i] = q == NormalQuality::Good;
+        });
         // Every point is a site, as in the k-d tree: a source point whose nearest map point
         // has no usable normal (an edge, a corner) is dropped by point-to-plane rather than
         // matched to the nearest planar point, which may lie on the perpendicular face.
@@ -221,5 +237,125 @@ impl MapIndex {
     pub fn nearest_exact(&self, q: &[f32; 3]) -> (usize, f32) {
         let nn = self.tree.nearest_one::<SquaredEuclidean>(q);
         (nn.item as usize, nn.distance)
+    }
+}
+
+/// Cell edge for the k-NN cell list: the median k-th neighbour distance of a sample of map
+/// points (by the k-d tree), so that the 3x3x3 block around a point usually certifies its k
+/// nearest neighbours while scanning few points. Only speed depends on it, never the answer.
+fn knn_cell_size(points: &[[f32; 3]], tree: &ImmutableKdTree<f32, 3>, k: usize) -> f32 {
+    const SAMPLES: usize = 512;
+    let Some(kk) = NonZeroUsize::new(k) else {
+        return 0.0;
+    };
+    let step = (points.len() / SAMPLES).max(1);
+    let mut dk: Vec<f32> = points
+        .iter()
+        .step_by(step)
+        .filter_map(|p| {
+            let nn = tree.nearest_n::<SquaredEuclidean>(p, kk);
+            nn.last().map(|n| n.distance.sqrt())
+        })
+        .collect();
+    if dk.is_empty() {
+        return 0.0;
+    }
+    let mid = dk.len() / 2;
+    *dk.select_nth_unstable_by(mid, f32::total_cmp).1 * KNN_CELL_FACTOR
+}
+
+/// Cell edge over the median k-th neighbour distance: at 1.4 the 3x3x3 block certifies every
+/// point of the 1M-point benchmark map (at 1.0 most need the 5x5x5 block) scanning ~75 points.
+const KNN_CELL_FACTOR: f32 = 1.4;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use maploc_geom::cloud::Point;
+
+    /// The build as it was before the cell list: one kiddo `nearest_n` per point.
+    fn kiddo_reference(
+        points: &[[f32; 3]],
+        p: &MapIndexParams,
+    ) -> (Vec<[f32; 3]>, Vec<bool>, Vec<[u32; GRAPH_K]>) {
+        let tree = ImmutableKdTree::new_from_slice(points);
+        let k = NonZeroUsize::new(p.normal_neighbours.max(GRAPH_K + 1).min(points.len())).unwrap();
+        let r2 = p.normal_radius_m * p.normal_radius_m;
+        let (mut normals, mut ok, mut graph) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, q) in points.iter().enumerate() {
+            let mut neigh = Vec::new();
+            let mut links = [i as u32; GRAPH_K];
+            let mut nl = 0;
+            for (rank, nn) in tree.nearest_n::<SquaredEuclidean>(q, k).iter().enumerate() {
+                if rank < p.normal_neighbours && nn.distance <= r2 {
+                    neigh.push(points[nn.item as usize]);
+                }
+                if nn.item as usize != i && nl < GRAPH_K {
+                    links[nl] = nn.item as u32;
+                    nl += 1;
+                }
+            }
+            let (n, quality) = pca_normal(&neigh, p.min_normal_neighbours, p.max_surface_variation);
+            normals.push(n);
+            ok.push(quality == NormalQuality::Good);
+            graph.push(links);
+        }
+        (normals, ok, graph)
+    }
+
+    #[test]
+    fn normals_and_graph_equal_the_kiddo_build() {
+        // A noisy room-like surface: a floor, two walls and a box, sampled unevenly, plus a
+        // few stray points (they take the k-d tree fallback).
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut pts = Vec::new();
+        for i in 0..6000 {
+            let (u, v, n) = (rnd() * 1.5, rnd() * 1.2, (rnd() - 0.5) * 0.003);
+            pts.push(match i % 4 {
+                0 => [u, v, n],
+                1 => [u, n, v],
+                2 => [n, v, u * 0.8],
+                _ => [0.5 + u * 0.2, 0.4 + n, v * 0.3],
+            });
+        }
+        pts.extend([[4.0, 4.0, 4.0], [-2.0, 0.3, 0.2], [0.7, 0.6, 3.0]]);
+        let cloud =
+            PointCloud::from_points(pts.iter().map(|p| Point::new(p[0], p[1], p[2])).collect());
+        for params in [
+            MapIndexParams::default(),
+            MapIndexParams {
+                normal_neighbours: 20,
+                normal_radius_m: 0.05,
+                grid: None,
+                ..MapIndexParams::default()
+            },
+        ] {
+            let idx = MapIndex::build(&cloud, &params).unwrap();
+            let (normals, ok, graph) = kiddo_reference(&pts, &params);
+            let mut good = 0;
+            for i in 0..pts.len() {
+                assert_eq!(idx.normal_ok[i], ok[i], "point {i}");
+                assert_eq!(idx.graph[i], graph[i], "point {i}");
+                if ok[i] {
+                    good += 1;
+                    let dot: f32 = (0..3).map(|a| idx.normals[i][a] * normals[i][a]).sum();
+                    // Same neighbours; only the summation order may differ.
+                    assert!(dot.abs() > 1.0 - 1e-6, "point {i}: {dot}");
+                }
+            }
+            assert!(good > pts.len() / 2, "{good}");
+            let s = idx.normal_stats();
+            assert_eq!(s.good, good);
+            assert_eq!(
+                s.good + s.too_few_neighbours + s.collinear + s.not_planar,
+                pts.len()
+            );
+        }
     }
 }
