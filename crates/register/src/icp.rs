@@ -376,6 +376,12 @@ impl Icp {
             &p.covariance,
             p.degeneracy_condition_max,
         );
+        let inlier_ratio = correspondences as f64 / finite as f64;
+        let stop = if stop.is_converged() && inlier_ratio < p.min_inlier_ratio {
+            StopReason::PoorFit
+        } else {
+            stop
+        };
         RegistrationResult {
             transform,
             iterations,
@@ -386,7 +392,7 @@ impl Icp {
                 f64::MAX
             },
             correspondences,
-            inlier_ratio: correspondences as f64 / finite as f64,
+            inlier_ratio,
             inlier_rmse: if plane_count > 0 {
                 (r2_sum / plane_count as f64).sqrt()
             } else {

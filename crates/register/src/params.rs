@@ -140,6 +140,11 @@ pub struct IcpParams {
     pub min_correspondences: usize,
     /// `None` = never report `Diverged` (PCL).
     pub max_correction: Option<MaxCorrection>,
+    /// Convergence verdict: a converged run whose final inlier ratio (finite source points
+    /// with a map point inside the final gate) is below this reports
+    /// [`crate::StopReason::PoorFit`] instead. 0 = off (PCL). Lower it for maps that do not
+    /// cover what the camera sees (moved furniture, a partial map).
+    pub min_inlier_ratio: f64,
     pub covariance: CovarianceParams,
     /// Information condition number above which the result is flagged degenerate.
     pub degeneracy_condition_max: f64,
@@ -177,6 +182,9 @@ impl Default for IcpParams {
                 translation_m: 1.0,
                 rotation_rad: 30f64.to_radians(),
             }),
+            // Measured on the simulator's room: settled true poses keep >= 0.966 of a frame
+            // with its flying pixels inside 0.1 m, the wrong minima that settled 0.94 and less.
+            min_inlier_ratio: 0.95,
             covariance: CovarianceParams::default(),
             degeneracy_condition_max: 1.0e3,
             update_condition_max: 1.0e4,
@@ -210,6 +218,7 @@ impl IcpParams {
             max_source_points: 0,
             min_correspondences: 3,
             max_correction: None,
+            min_inlier_ratio: 0.0,
             covariance: CovarianceParams::default(),
             degeneracy_condition_max: 1.0e3,
             update_condition_max: 1.0e4,
@@ -298,6 +307,13 @@ impl IcpParams {
                 "min_correspondences",
                 self.min_correspondences as f64,
                 "point-to-plane needs at least 6 (one per degree of freedom)",
+            );
+        }
+        if !(0.0..=1.0).contains(&self.min_inlier_ratio) {
+            return bad(
+                "min_inlier_ratio",
+                self.min_inlier_ratio,
+                "must be in [0, 1] (0 = no verdict)",
             );
         }
         if let Some(m) = self.max_correction {

@@ -22,6 +22,12 @@ pub enum StopReason {
     /// The correction left the `max_correction` bounds, or the update was not finite; the
     /// transform is the last estimate inside the bounds.
     Diverged,
+    /// A convergence criterion was met, but the final pose explains too little of the frame:
+    /// fewer than `min_inlier_ratio` of the finite source points have a map point inside the
+    /// final gate. A neighbouring local minimum (a shelf board 0.42 m off, a wall pair seen
+    /// from the wrong side) settles as quietly as the true pose, but leaves the parts of the
+    /// frame that do not fit outside the gate. The transform is the settled estimate.
+    PoorFit,
 }
 
 impl StopReason {
@@ -40,6 +46,7 @@ impl StopReason {
             StopReason::MaxIterations => "max_iterations",
             StopReason::TooFewCorrespondences => "too_few_correspondences",
             StopReason::Diverged => "diverged",
+            StopReason::PoorFit => "poor_fit",
         }
     }
 }

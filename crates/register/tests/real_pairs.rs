@@ -106,6 +106,8 @@ fn lidar_pair_reaches_the_reference_pose() {
         kernel_min_scale_m: 0.05,
         max_source_points: 4000,
         max_iterations: 50,
+        // Two scans of a drive overlap only partly: no frame-against-prior-map verdict.
+        min_inlier_ratio: 0.0,
         ..IcpParams::default()
     };
     let r = Icp::new(params)

@@ -111,19 +111,28 @@ fn recovery_rate(cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<Strin
     stats.into_inner()
 }
 
-/// Measured on the simulator's furnished room (its shelves have 2 cm boards 0.42 m apart,
-/// and a level camera at 3.5 m range sees little floor, so the vertical is weakly constrained):
-/// the failures are competing minima about 4 cm and 0.42 m away along the IMU z axis. This
-/// guards those figures against regressions; the 95 % requirement is met on the own room
-/// (tests/synthetic.rs), not here (see the registration notes in the crate docs).
+/// The issue's property on the simulator's furnished room: 40 independent noisy VGA frames
+/// (flying pixels kept, voxel 5 cm) from random initial errors in each range.
+///
+/// Zero false convergences is asserted as the issue asks: the wrong minima that settle
+/// (a shelf board 0.42 m off, 0.14-0.2 m lateral slips) are caught by the inlier-ratio
+/// verdict and reported as [`StopReason::PoorFit`]. The recovery rate is NOT yet the issue's
+/// 95 %: with the graph-refined correspondences it is 31/40 and 26/40 (was 23/40 and 17/40
+/// with the single grid cell's candidate). Started at the true pose, 75 of 80 such frames
+/// stay within 5 mm / 0.2 deg, so the misses are basins, not a biased optimum: neighbouring
+/// minima about 4 cm along the IMU z axis (2 cm shelf boards, little floor in view) and
+/// 10-17 mm along y (thin side panels under 12 mm depth noise at 3 m). The floors below guard
+/// those figures against regressions.
 #[test]
 fn point_to_plane_recovery_rate_on_the_simulated_room() {
     let (good, false_converged, misses) = recovery_rate(40, 0.1, 5.0);
     eprintln!("sim room, up to 10 cm / 5 deg: {good}/40 within 5 mm / 0.2 deg, {false_converged} converged > 5 cm off; misses {misses:#?}");
-    assert!(good >= 22, "{good}/40: {misses:#?}");
+    assert_eq!(false_converged, 0, "{misses:#?}");
+    assert!(good >= 30, "{good}/40: {misses:#?}");
     let (good, false_converged, misses) = recovery_rate(40, 0.2, 10.0);
     eprintln!("sim room, up to 20 cm / 10 deg: {good}/40 within 5 mm / 0.2 deg, {false_converged} converged > 5 cm off; misses {misses:#?}");
-    assert!(good >= 15, "{good}/40: {misses:#?}");
+    assert_eq!(false_converged, 0, "{misses:#?}");
+    assert!(good >= 25, "{good}/40: {misses:#?}");
 }
 
 #[test]

@@ -323,6 +323,47 @@ fn a_frame_far_from_the_map_stops_with_too_few_correspondences() {
 }
 
 #[test]
+fn a_settled_pose_explaining_too_little_of_the_frame_is_a_poor_fit() {
+    let map = small_map();
+    let truth = look_at([3.0, 2.5, 1.4], [0.5, 0.3, 0.6]);
+    let mut frame = voxelize(
+        &raycast_frame(&furnished_room(), &truth, 160, 120, false, 0),
+        0.05,
+    );
+    // A tenth of the frame (every 10th point) moved 0.5 m along its ray: no map point
+    // within the 0.1 m gate, as with a surface the map does not have.
+    let n = frame.points.len();
+    for p in frame.points.iter_mut().step_by(10) {
+        let v = p.coords * (1.0 + 0.5 / p.coords.norm());
+        p.coords = v;
+    }
+    let outside = n.div_ceil(10);
+    let strict = Icp::new(IcpParams::default())
+        .unwrap()
+        .align(&map, &frame, &truth)
+        .unwrap();
+    assert_eq!(strict.stop, StopReason::PoorFit);
+    // (A few moved points land near another surface: not exactly 1 - outside / n.)
+    let expected = 1.0 - outside as f64 / n as f64;
+    assert!(
+        strict.inlier_ratio < 0.95 && (strict.inlier_ratio - expected).abs() < 0.02,
+        "{} vs {expected}",
+        strict.inlier_ratio
+    );
+    let (dt, dr) = err(&strict.transform, &truth);
+    assert!(dt < 0.005 && dr < 0.2, "the pose itself is kept: {dt} {dr}");
+    let lenient = Icp::new(IcpParams {
+        min_inlier_ratio: 0.8,
+        ..IcpParams::default()
+    })
+    .unwrap()
+    .align(&map, &frame, &truth)
+    .unwrap();
+    assert!(lenient.stop.is_converged(), "{:?}", lenient.stop);
+    assert_eq!(lenient.transform, strict.transform);
+}
+
+#[test]
 fn leaving_the_correction_bounds_is_divergence() {
     let map = small_map();
     let truth = look_at([3.0, 2.5, 1.4], [0.5, 0.3, 0.6]);
@@ -397,7 +438,14 @@ fn collinear_correspondences_are_a_degenerate_svd_error() {
 
 #[test]
 fn invalid_parameters_are_rejected_by_name() {
-    let cases: [(IcpParams, &str); 6] = [
+    let cases: [(IcpParams, &str); 7] = [
+        (
+            IcpParams {
+                min_inlier_ratio: 1.5,
+                ..IcpParams::default()
+            },
+            "min_inlier_ratio",
+        ),
         (
             IcpParams {
                 max_iterations: 0,
