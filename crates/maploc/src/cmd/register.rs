@@ -185,9 +185,11 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
             "p2p",
         ),
         MethodArg::P2plane => (
-            // A tuning tool registers arbitrary pairs: no bound on the total correction.
+            // A tuning tool registers arbitrary pairs: no bound on the total correction and
+            // no inlier-ratio verdict (partial overlap is normal there).
             IcpParams {
                 max_correction: None,
+                min_inlier_ratio: 0.0,
                 ..IcpParams::default()
             },
             MapIndexParams::default(),
