@@ -318,45 +318,55 @@ fn extrinsic_and_time_offset_configured_right_match_the_default_rig() {
 
 #[test]
 fn default_frame_chain_removes_flying_pixels_and_keeps_surfaces() {
-    let mut cfg = config(TrajectoryKind::Figure8, 1.0, 28);
-    cfg.camera.width = 320;
-    cfg.camera.height = 240;
-    let sim = simulate(&cfg).unwrap();
-    let chain = maploc_cloud::FilterChainParams::default();
-    let mut edge =
-        maploc_cloud::filters::EdgeFilter::new(chain.edge.expect("default has the edge filter"));
-    let (mut flying, mut flying_kept, mut surface, mut surface_kept) =
-        (0usize, 0usize, 0usize, 0usize);
-    let mut out = maploc_geom::PointCloud::new();
-    for (f, labels) in sim.sequence.frames.iter().zip(&sim.flying_pixels) {
-        edge.apply(&f.cloud, &mut out);
-        let mut is_flying = vec![false; f.cloud.len()];
-        for &i in labels {
-            is_flying[i as usize] = true;
-        }
-        for (i, (a, b)) in f.cloud.points.iter().zip(&out.points).enumerate() {
-            if !a.x.is_finite() {
-                continue;
+    // Issue 6: the default `[frame]` edge filter removes >= 90 % of the labelled mixed pixels and
+    // keeps >= 95 % of the surface, on two seeds of the room (the corridor has no occlusion
+    // edges, so no labels). Its cost against SOR (50, 3) is in maploc-cloud's `filters` bench.
+    for seed in [28, 7] {
+        let mut cfg = config(TrajectoryKind::Figure8, 1.0, seed);
+        cfg.camera.width = 320;
+        cfg.camera.height = 240;
+        let sim = simulate(&cfg).unwrap();
+        let chain = maploc_cloud::FilterChainParams::default();
+        let mut edge = maploc_cloud::filters::EdgeFilter::new(
+            chain.edge.expect("default has the edge filter"),
+        );
+        let (mut flying, mut flying_kept, mut surface, mut surface_kept) =
+            (0usize, 0usize, 0usize, 0usize);
+        let mut out = maploc_geom::PointCloud::new();
+        let mut is_flying = Vec::new();
+        for (f, labels) in sim.sequence.frames.iter().zip(&sim.flying_pixels) {
+            edge.apply(&f.cloud, &mut out);
+            is_flying.clear();
+            is_flying.resize(f.cloud.len(), false);
+            for &i in labels {
+                is_flying[i as usize] = true;
             }
-            let kept = b.x.is_finite();
-            if is_flying[i] {
-                flying += 1;
-                flying_kept += kept as usize;
-            } else {
-                surface += 1;
-                surface_kept += kept as usize;
+            for (i, (a, b)) in f.cloud.points.iter().zip(&out.points).enumerate() {
+                if !a.x.is_finite() {
+                    continue;
+                }
+                let kept = b.x.is_finite();
+                if is_flying[i] {
+                    flying += 1;
+                    flying_kept += kept as usize;
+                } else {
+                    surface += 1;
+                    surface_kept += kept as usize;
+                }
             }
         }
+        let removed = 1.0 - flying_kept as f64 / flying.max(1) as f64;
+        let kept = surface_kept as f64 / surface.max(1) as f64;
+        println!(
+            "seed {seed}: {flying} flying pixels labelled, {:.1} % removed; {:.2} % of {surface} surface points kept",
+            removed * 100.0,
+            kept * 100.0
+        );
+        assert!(
+            flying > 100,
+            "seed {seed}: too few labelled flying pixels to judge: {flying}"
+        );
+        assert!(removed >= 0.90, "seed {seed}: removed {removed}");
+        assert!(kept >= 0.95, "seed {seed}: kept {kept}");
     }
-    let removed = 1.0 - flying_kept as f64 / flying.max(1) as f64;
-    let kept = surface_kept as f64 / surface.max(1) as f64;
-    println!("flying pixels: {flying} labelled, {:.1} % removed; {:.1} % of {surface} surface points kept", removed * 100.0, kept * 100.0);
-    assert!(
-        flying > 100,
-        "too few labelled flying pixels to judge: {flying}"
-    );
-    // Requirement: >= 90 %. Known gap: the default edge filter (maploc_cloud) removes ~78 %
-    // of the simulator's labelled mixed pixels; the bound catches a regression below that.
-    assert!(removed >= 0.75, "removed {removed}");
-    assert!(kept >= 0.95, "kept {kept}");
 }

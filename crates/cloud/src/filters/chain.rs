@@ -110,22 +110,12 @@ impl FilterChainParams {
             Err(FilterError::InvalidParameter { field, value, rule })
         };
         if let Some(e) = &self.edge {
-            if !(e.max_jump_abs_m.is_finite() && e.max_jump_abs_m >= 0.0) {
+            if !(e.max_inv_depth_step.is_finite() && e.max_inv_depth_step > 0.0) {
                 return bad(
-                    "edge.max_jump_abs_m",
-                    e.max_jump_abs_m.to_string(),
-                    "must be a finite number of metres >= 0",
+                    "edge.max_inv_depth_step",
+                    e.max_inv_depth_step.to_string(),
+                    "must be a positive finite inverse depth in 1/m",
                 );
-            }
-            if !(e.max_jump_rel.is_finite() && e.max_jump_rel >= 0.0) {
-                return bad(
-                    "edge.max_jump_rel",
-                    e.max_jump_rel.to_string(),
-                    "must be a finite ratio >= 0",
-                );
-            }
-            if e.min_jumps == 0 {
-                return bad("edge.min_jumps", "0".into(), "must be at least 1");
             }
         }
         if let Some(leaf) = self.voxel_leaf_m {
@@ -407,8 +397,8 @@ mod tests {
         let p: FilterChainParams = toml::from_str("[edge]\nneighbourhood = \"eight\"\n").unwrap();
         let e = p.edge.unwrap();
         assert_eq!(
-            (e.min_jumps, e.neighbourhood),
-            (1, super::super::Neighbourhood::Eight)
+            (e.max_inv_depth_step, e.neighbourhood),
+            (0.02, super::super::Neighbourhood::Eight)
         );
     }
 
@@ -438,26 +428,11 @@ mod tests {
             .to_string()
             .contains("ror.radius_m"));
         let mut p = FilterChainParams::default();
-        p.edge.as_mut().unwrap().min_jumps = 0;
-        assert!(p
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("edge.min_jumps"));
-        p.edge.as_mut().unwrap().min_jumps = 1;
-        p.edge.as_mut().unwrap().max_jump_rel = -1.0;
-        assert!(p
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("edge.max_jump_rel"));
-        p.edge.as_mut().unwrap().max_jump_rel = 0.1;
-        p.edge.as_mut().unwrap().max_jump_abs_m = f32::INFINITY;
-        assert!(p
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("edge.max_jump_abs_m"));
+        for v in [0.0, -1.0, f32::INFINITY, f32::NAN] {
+            p.edge.as_mut().unwrap().max_inv_depth_step = v;
+            let e = p.validate().unwrap_err().to_string();
+            assert!(e.contains("edge.max_inv_depth_step"), "{e}");
+        }
     }
 
     /// A 20x10 organized frame: a wall at 2 m with a flying pixel and some holes.
