@@ -104,13 +104,16 @@ impl EdgeFilter {
             out.points.extend_from_slice(&input.points);
             return 0;
         }
-        // Each row is written right after its mask, while its points are still in cache.
+        // Each row is written right after its mask, while its points are still in cache: a
+        // block copy, then the (few) edge pixels overwritten.
         self.scan(input, |row, drop| {
-            out.points.extend(
-                row.iter()
-                    .zip(drop)
-                    .map(|(p, &d)| if d != 0 { NAN_POINT } else { *p }),
-            )
+            let start = out.points.len();
+            out.points.extend_from_slice(row);
+            for (p, &d) in out.points[start..].iter_mut().zip(drop) {
+                if d != 0 {
+                    *p = NAN_POINT;
+                }
+            }
         })
     }
 
