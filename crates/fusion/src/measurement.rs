@@ -2,9 +2,11 @@
 //!
 //! The registration's information matrix `J^T J / s^2` (right perturbation, rotation then
 //! translation) is eigen-decomposed after scaling rotation by a lever arm so both blocks are
-//! in m^-2. Directions whose inflated variance `inflation / eigenvalue` exceeds
-//! `degenerate_sigma_m^2` are degenerate (absolute, not relative: a room seen from one side has
-//! weaker directions that are still pinned to millimetres): they get a huge variance so the fix does not act along them (and the state reports DEGRADED).
+//! in m^-2. A direction is degenerate when it is weak relative to the strongest one
+//! (`max eigenvalue / eigenvalue > degenerate_condition`: the scene lacks structure along it)
+//! and its inflated variance `inflation / eigenvalue` exceeds `degenerate_sigma_m^2` (a
+//! direction pinned to millimetres is never degenerate). Degenerate directions get a huge
+//! variance so the fix does not act along them (and the state reports DEGRADED).
 //! The others get `inflation / eigenvalue`, and a floor is added to every direction.
 
 use nalgebra::{Matrix6, SymmetricEigen};
@@ -30,6 +32,7 @@ pub fn measurement(r: &Registration, p: &MeasurementParams) -> Measurement {
     if usable {
         let eig = SymmetricEigen::new((info_scaled + info_scaled.transpose()) * 0.5);
         let limit = p.degenerate_sigma_m.powi(2);
+        let lmax = eig.eigenvalues.max();
         let (mut imin, mut vmin) = (0, f64::INFINITY);
         for i in 0..6 {
             let l = eig.eigenvalues[i];
@@ -39,7 +42,8 @@ pub fn measurement(r: &Registration, p: &MeasurementParams) -> Measurement {
                 imin = i;
             }
             // Covariance in scaled coords is sum v v^T / l; back to original: D v v^T D.
-            let var = if l <= 0.0 || p.covariance_inflation / l > limit {
+            let weak = l * p.degenerate_condition < lmax && p.covariance_inflation / l > limit;
+            let var = if l <= 0.0 || weak {
                 degenerate += 1;
                 p.degenerate_variance
             } else {
@@ -106,5 +110,31 @@ mod tests {
         assert!(m.weakest_direction[3].abs() > 0.999);
         assert!(m.covariance[(3, 3)] >= p.degenerate_variance);
         assert!(m.covariance[(4, 4)] < 1e-3);
+    }
+
+    #[test]
+    fn degeneracy_needs_a_relatively_weak_and_absolutely_loose_direction() {
+        let p = MeasurementParams::default();
+        // A room wall seen at an angle: 10x weaker than the rest but pinned to millimetres.
+        let mut info = Matrix6::identity() * 1e7;
+        info[(5, 5)] = 1e6;
+        assert_eq!(measurement(&reg(info), &p).degenerate_dims, 0);
+        // Uniformly imprecise (5 cm everywhere) is not degenerate: the covariance says it.
+        let m = measurement(&reg(Matrix6::identity() * 1e4), &p);
+        assert_eq!(m.degenerate_dims, 0);
+        assert!(
+            (m.covariance[(5, 5)]
+                - (p.covariance_inflation / 1e4 + p.floor_sigma_translation.powi(2)))
+            .abs()
+                < 1e-12
+        );
+        // Ratio 5e3 but sigma sqrt(8 / 2e6) = 2 mm: pinned, not degenerate.
+        let mut info = Matrix6::identity() * 1e10;
+        info[(4, 4)] = 2.0e6;
+        assert_eq!(measurement(&reg(info), &p).degenerate_dims, 0);
+        // Ratio 1e4 and sigma sqrt(8 / 1e5) = 9 mm: degenerate.
+        let mut info2 = Matrix6::identity() * 1e9;
+        info2[(4, 4)] = 1.0e5;
+        assert_eq!(measurement(&reg(info2), &p).degenerate_dims, 1);
     }
 }

@@ -140,8 +140,7 @@ fn figure_eight_on_tilted_map() {
 
 #[test]
 fn aggressive_on_tilted_map() {
-    // Known: the aggressive flight's covariance is conservative (mean NEES ~1, not 3).
-    flight(TrajectoryKind::Aggressive, 22, 3.0, false, false);
+    flight(TrajectoryKind::Aggressive, 22, 3.0, false, true);
 }
 
 #[test]
@@ -153,6 +152,12 @@ fn delayed_fixes_100_and_300_ms() {
     let mut lat = Vec::new();
     for l in [0.1, 0.3] {
         let r = run(&sim, &p, l);
+        println!(
+            "latency {l} s: accepted {} of {}, rejections {:?}",
+            r.frames_accepted(),
+            r.frames_total,
+            r.stats.rejected_by_reason
+        );
         assert_eq!(r.lost_samples(), 0);
         lat.push(errors(&r, &sim, 0.5).0);
     }
@@ -210,10 +215,7 @@ fn kidnap_goes_lost_and_reacquires_within_a_second() {
         ate * 100.0
     );
     assert!(dt < 1.0, "re-acquired {dt} s after the jump");
-    // Requirement: < 2 cm. Known gap: on this seed the re-acquired pose sits in a local ICP
-    // minimum 4 cm from the truth (inlier RMSE 8 mm vs 7.5 mm at the truth) and tracking
-    // stays in it; the bound here catches a wrong re-acquisition, not that gap.
-    assert!(ate < 0.05, "ATE after re-acquisition {ate}");
+    assert!(ate < 0.02, "ATE after re-acquisition {ate}");
 }
 
 #[test]
