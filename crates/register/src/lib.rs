@@ -30,8 +30,11 @@
 //!
 //! # Known limits
 //! Local registration: on the simulator's furnished room (shelves of 2 cm boards 0.42 m apart,
-//! little floor in view) about 60 % of frames reach 5 mm / 0.2 deg from up to 10 cm / 5 deg and
-//! some converge to a neighbouring minimum along the vertical (tests/sim_property.rs). Gate the
+//! little floor in view) about 78 % of noisy frames reach 5 mm / 0.2 deg from up to 10 cm / 5 deg
+//! and 65 % from 20 cm / 10 deg (tests/sim_property.rs; the issue asks for 95 %). The misses
+//! are neighbouring minima about 4 cm along the vertical and 1-2 cm across thin side panels;
+//! the wrong minima farther than 5 cm that settle are reported as [`StopReason::PoorFit`] by
+//! the inlier-ratio verdict (`IcpParams::min_inlier_ratio`), none as converged. Gate the
 //! results (inlier ratio, degeneracy, consistency with the prediction) before using them.
 
 // Negated comparisons such as `!(x > 0.0)` are deliberate throughout: they also reject NaN.
