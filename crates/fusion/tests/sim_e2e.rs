@@ -63,8 +63,9 @@ fn errors(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
     ((s / n as f64).sqrt(), (q / n as f64).sqrt().to_degrees())
 }
 
-/// Mean position NEES over one estimate per frame interval after `from_s`.
-fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, usize) {
+/// Mean position NEES over one estimate per frame interval after `from_s`, and the
+/// effective number of independent samples behind that mean.
+fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
     let mut v = Vec::new();
     for (e, g) in r
         .estimates
@@ -79,7 +80,53 @@ fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, usize) {
         let c = e.position_covariance_map();
         v.push((d.transpose() * c.try_inverse().unwrap() * d)[(0, 0)]);
     }
-    (v.iter().sum::<f64>() / v.len() as f64, v.len())
+    (
+        v.iter().sum::<f64>() / v.len() as f64,
+        effective_samples(&v),
+    )
+}
+
+/// n / (1 + 2 sum rho_k): the autocorrelation sum runs over the initial positive sequence
+/// (Geyer), since consecutive NEES values share the filter's memory and the map's errors.
+fn effective_samples(v: &[f64]) -> f64 {
+    let n = v.len();
+    let m = v.iter().sum::<f64>() / n as f64;
+    let c = |k: usize| {
+        v.iter()
+            .zip(&v[k..])
+            .map(|(a, b)| (a - m) * (b - m))
+            .sum::<f64>()
+            / n as f64
+    };
+    let c0 = c(0).max(1e-300);
+    let mut sum = 0.0;
+    for k in 1..n / 2 {
+        let rho = c(k) / c0;
+        if rho <= 0.0 {
+            break;
+        }
+        sum += rho;
+    }
+    n as f64 / (1.0 + 2.0 * sum)
+}
+
+#[test]
+fn effective_samples_of_independent_and_repeated_series() {
+    // Alternating values: negative lag-1 correlation, the sum stops at once: n.
+    let alt: Vec<f64> = (0..100).map(|i| (i % 2) as f64).collect();
+    assert_eq!(effective_samples(&alt), 100.0);
+    // 100 pseudo-random values, each repeated 4 times: rho_k ~ 1 - k/4, n_eff ~ 400 / 4.
+    let mut x = 12345u64;
+    let mut draws = Vec::new();
+    for _ in 0..100 {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        draws.push((x >> 11) as f64 / (1u64 << 53) as f64);
+    }
+    let rep: Vec<f64> = (0..400).map(|i| draws[i / 4]).collect();
+    let ne = effective_samples(&rep);
+    assert!((ne - 100.0).abs() < 25.0, "{ne}");
 }
 
 /// `nees_band`: require the mean NEES inside the 95 % band (else only not over-confident).
@@ -107,7 +154,7 @@ fn flight(trajectory: TrajectoryKind, seed: u64, secs: f64, with_thesis: bool, n
         (f64::NAN, f64::NAN)
     };
     println!(
-        "{trajectory:?}: ESKF ATE {:.2} cm rot {rot:.3} deg NEES {nees:.2} (n={n}); thesis ATE {:.2} cm rot {t_rot:.3} deg; accepted {} / {}",
+        "{trajectory:?}: ESKF ATE {:.2} cm rot {rot:.3} deg NEES {nees:.2} (n_eff={n:.1}); thesis ATE {:.2} cm rot {t_rot:.3} deg; accepted {} / {}",
         ate * 100.0,
         t_ate * 100.0,
         r.frames_accepted(),
@@ -117,9 +164,9 @@ fn flight(trajectory: TrajectoryKind, seed: u64, secs: f64, with_thesis: bool, n
     assert!(rot <= 1.0, "rotation RMSE {rot}");
     assert_eq!(r.lost_samples(), 0, "LOST samples");
     assert_eq!(r.frames_dropped, 0);
-    // 95 % band of the mean of n chi2(3) draws is ~3 +- 1.96 sqrt(6/n); the samples are
-    // correlated, so n is an upper bound on the effective count: widen by using n/4.
-    let half = 1.96 * (6.0 / (n as f64 / 4.0)).sqrt();
+    // 95 % band of the mean of n_eff independent chi2(3) draws: 3 +- 1.96 sqrt(6 / n_eff)
+    // (normal approximation of chi2(3 n_eff) / n_eff).
+    let half = 1.96 * (6.0 / n).sqrt();
     assert!(
         nees < 3.0 + half,
         "NEES {nees} above 3 + {half}: over-confident"
