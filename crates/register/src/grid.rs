@@ -122,6 +122,7 @@ impl NearestGrid {
             }
         }
 
+        let limit = (pad * grid.inv_cell).powi(2);
         let max_len = dims.iter().copied().max().unwrap_or(1);
         let mut scratch = Scratch::new(max_len);
         let strides = [1, dims[0], dims[0] * dims[1]];
@@ -143,8 +144,17 @@ impl NearestGrid {
                     );
                 }
             }
+            // A partial distance beyond the padding only grows in later passes and the cell
+            // would be dropped anyway: removing it now leaves later lines fewer parabolas
+            // (or none: those lines are skipped). Cells within the padding are unchanged.
+            if axis < 2 {
+                for d in dist.iter_mut() {
+                    if !(*d <= limit) {
+                        *d = f32::INFINITY;
+                    }
+                }
+            }
         }
-        let limit = (pad * grid.inv_cell).powi(2);
         for (d, idx) in dist.iter().zip(grid.nearest.iter_mut()) {
             if !(*d <= limit) {
                 *idx = NONE;
