@@ -167,8 +167,21 @@ impl CellKnn {
                 margin = margin.min(self.origin[a] + (hi[a] + 1) as f32 * self.cell - q[a]);
             }
         }
-        for z in lo[2]..=hi[2] {
-            for y in lo[1]..=hi[1] {
+        // Rows nearest first (0, -1, +1, -2, +2): the k best fill with near points early and
+        // most later candidates fail the first comparison.
+        let order = |a: usize| {
+            (0..=2 * reach).filter_map(move |j| {
+                let off = if j % 2 == 0 { j / 2 } else { j.div_ceil(2) };
+                let v = if j % 2 == 0 {
+                    c[a].checked_add(off)
+                } else {
+                    c[a].checked_sub(off)
+                }?;
+                (v >= lo[a] && v <= hi[a]).then_some(v)
+            })
+        };
+        for z in order(2) {
+            for y in order(1) {
                 let row = self.dims[0] * (y + self.dims[1] * z);
                 let from = self.start[row + lo[0]] as usize;
                 let to = self.start[row + hi[0] + 1] as usize;
