@@ -228,9 +228,9 @@ pub struct MeasurementParams {
 impl Default for MeasurementParams {
     fn default() -> Self {
         MeasurementParams {
-            covariance_inflation: 8.0,
-            floor_sigma_rotation: 0.15f64.to_radians(),
-            floor_sigma_translation: 0.0025,
+            covariance_inflation: 10.0,
+            floor_sigma_rotation: 0.175f64.to_radians(),
+            floor_sigma_translation: 0.00275,
             degenerate_condition: 4.0e3,
             degenerate_sigma_m: 0.005,
             degeneracy_lever_m: 1.0,

@@ -73,7 +73,16 @@ fn eskf_tracks_figure_eight_on_tilted_map_with_honest_covariance() {
     assert!(ate < 0.02, "ATE {ate}");
     assert!(rot < 1f64.to_radians(), "rotation RMSE {rot}");
     assert_eq!(r.lost_samples(), 0);
-    assert!(r.frames_rejected() <= 2, "rejected {}", r.frames_rejected());
+    assert!(
+        r.frames_rejected() <= 2,
+        "rejected {} {:?}",
+        r.frames_rejected(),
+        r.frames
+            .iter()
+            .filter(|f| f.verdict.starts_with("rej"))
+            .map(|f| (f.t_capture_s, f.verdict.clone(), f.nis))
+            .collect::<Vec<_>>()
+    );
     assert_eq!(r.frames_dropped, 0);
     // Position NEES after convergence: mean of chi2(3) should be ~3; accept the 95 % band of
     // the mean over effectively independent samples (one per frame interval).
