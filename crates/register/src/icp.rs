@@ -47,7 +47,17 @@ use crate::svd::CorrelationSums;
 pub struct Icp {
     params: IcpParams,
     sample: Vec<[f32; 3]>,
+    /// Map point matched by each finite source point in the previous full-resolution
+    /// iteration ([`NO_LINK`] = none): the next one starts its graph descent there.
+    links: Vec<u32>,
 }
+
+/// No correspondence in [`Icp::links`].
+const NO_LINK: u32 = u32::MAX;
+
+/// Source points whose links are reserved up front (a VGA frame voxelized at 2-5 cm has
+/// 8-30k); a larger frame grows the buffer once.
+const LINKS_RESERVED: usize = 32_768;
 
 /// The estimate as a matrix and vector, for fast point transforms.
 #[derive(Copy, Clone)]
@@ -100,6 +110,13 @@ impl Icp {
             } else {
                 0
             }),
+            links: Vec::with_capacity(
+                if params.method == Method::PointToPlane && params.search == Search::VoxelLookup {
+                    LINKS_RESERVED
+                } else {
+                    0
+                },
+            ),
         })
     }
 
@@ -256,13 +273,15 @@ impl Icp {
     }
 
     fn run_point_to_plane(
-        &self,
+        &mut self,
         map: &MapIndex,
         source: &PointCloud,
         initial: &Pose,
     ) -> (Pose, u32, StopReason) {
-        let p = &self.params;
+        let p = self.params;
         let final_gate = p.final_gate();
+        let mut warm_links = false;
+        let mut small_step = false;
         let shrink = p.schedule.map_or(1.0, |s| s.shrink);
         let mut gate = p.schedule.map_or(final_gate, |s| s.start_m.max(final_gate));
         let rot_threshold = p.rotation_cosine_threshold();
@@ -274,9 +293,33 @@ impl Icp {
             let scale = (p.kernel_scale_ratio * gate).max(p.kernel_min_scale_m);
             let mut acc = Normal::new(Rt::of(&t), gate, scale, p.kernel, p.range_weight_m);
             if at_final && p.full_resolution_at_final_gate {
-                for pt in source.points.iter().filter(|p| is_finite(p)) {
-                    acc.add_plane(map, p.search, &[pt.x, pt.y, pt.z]);
+                // Once the steps are small, consecutive poses differ by millimetres: with the
+                // grid, each point's graph descent starts from its previous map point (a step
+                // or two) instead of the 8 grid cells. After a large step the cold lookup is
+                // needed: the graph does not connect separate surfaces.
+                let warm = warm_links && small_step && p.search == Search::VoxelLookup;
+                if !warm {
+                    self.links.clear();
                 }
+                for (k, pt) in source.points.iter().filter(|p| is_finite(p)).enumerate() {
+                    let s = [pt.x, pt.y, pt.z];
+                    let q = acc.rt.apply(&s);
+                    let qf = f32s(&q);
+                    let j = match (warm, self.links.get(k).copied()) {
+                        (true, Some(l)) if l != NO_LINK => Some(descend(map, l, &qf) as usize),
+                        _ => lookup(map, p.search, &qf),
+                    };
+                    let l = j.map_or(NO_LINK, |j| j as u32);
+                    if warm {
+                        self.links[k] = l;
+                    } else {
+                        self.links.push(l);
+                    }
+                    if let Some(j) = j {
+                        acc.add_plane_at(map, &s, &q, j);
+                    }
+                }
+                warm_links = true;
             } else if point_to_point {
                 for s in &self.sample {
                     acc.add_point(map, p.search, s);
@@ -298,6 +341,8 @@ impl Icp {
                 return (t, it, StopReason::Diverged);
             }
             t = next;
+            small_step = Vector3::new(delta[0], delta[1], delta[2]).norm() < WARM_MAX_ROTATION
+                && Vector3::new(delta[3], delta[4], delta[5]).norm() < WARM_MAX_TRANSLATION;
             let mse = acc.r2_sum / acc.count as f64;
             if at_final {
                 let phi = Vector3::new(delta[0], delta[1], delta[2]);
@@ -469,9 +514,14 @@ impl Normal {
     #[inline]
     fn add_plane(&mut self, map: &MapIndex, search: Search, s: &[f32; 3]) {
         let q = self.rt.apply(s);
-        let Some(j) = lookup(map, search, &f32s(&q)) else {
-            return;
-        };
+        if let Some(j) = lookup(map, search, &f32s(&q)) {
+            self.add_plane_at(map, s, &q, j);
+        }
+    }
+
+    /// [`Normal::add_plane`] with the moved point `q = T s` and its map point `j` given.
+    #[inline]
+    fn add_plane_at(&mut self, map: &MapIndex, s: &[f32; 3], q: &Vector3<f64>, j: usize) {
         if !map.normal_ok[j] {
             return;
         }
@@ -514,6 +564,34 @@ impl Normal {
         self.r2_sum += d2;
     }
 }
+
+/// Greedy descent on the map's neighbour graph from map point `j` towards `q` (as
+/// [`MapIndex::nearest_fast`] does after its grid lookup): bounded, each step strictly closer.
+#[inline]
+fn descend(map: &MapIndex, mut j: u32, q: &[f32; 3]) -> u32 {
+    let d = |p: &[f32; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+    let mut d2 = d(&map.points[j as usize]);
+    for _ in 0..16 {
+        let mut moved = false;
+        for &n in &map.graph[j as usize] {
+            let dn = d(&map.points[n as usize]);
+            if dn < d2 {
+                d2 = dn;
+                j = n;
+                moved = true;
+            }
+        }
+        if !moved {
+            break;
+        }
+    }
+    j
+}
+
+/// Largest step (rad, m) after which the next iteration may start each point's
+/// correspondence search from its previous map point: 0.1 deg moves a point at 3 m by 5 mm.
+const WARM_MAX_ROTATION: f64 = 0.1 * std::f64::consts::PI / 180.0;
+const WARM_MAX_TRANSLATION: f64 = 0.005;
 
 /// Largest rotation of one Gauss-Newton step, rad.
 const MAX_STEP_ROTATION: f64 = 0.2;
