@@ -17,8 +17,10 @@
 //!   the map point nearest the cell centre (an exact Euclidean distance transform, built once);
 //!   a query takes the best of the 8 cells around it and then descends greedily on the map's
 //!   8-nearest-neighbour graph, which makes it the exact nearest neighbour for >99.9 % of
-//!   queries on a real-sized room (thin shelf boards defeat a grid alone). The k-d tree remains
-//!   for point-to-point (PCL semantics) and as [`Search::KdTree`].
+//!   queries on a real-sized room (thin shelf boards defeat a grid alone; the single cell's
+//!   candidate biased the optimum by 5-10 mm on the simulator's room). Once the steps are
+//!   small (0.1 deg / 5 mm), each point's descent starts from its previous map point instead.
+//!   The k-d tree remains for point-to-point (PCL semantics) and as [`Search::KdTree`].
 //! - **Sampling**: coarse iterations use `max_source_points` (1500) evenly strided points;
 //!   iterations at the final gate use every point (the sample's noise would bias the result).
 //! - **Few iterations**: a coarse-to-fine gate (1 m, x0.6 per iteration, down to 0.1 m) with the
