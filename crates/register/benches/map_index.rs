@@ -1,6 +1,6 @@
-//! Indexing a 1M-point map: normals (k-NN PCA), k-d tree, nearest-point grid, neighbour
-//! graph (thread CPU time, see cpu_time.rs). Loading a binary PCD of that size is the PCD
-//! reader's benchmark; this is the part done once at startup after it.
+//! Indexing a 1M-point map: normals (exact k-NN by a cell list, PCA), k-d tree, nearest-point
+//! grid, neighbour graph (thread CPU time, see cpu_time.rs). Loading a binary PCD of that size
+//! is the PCD reader's benchmark; this is the part done once at startup after it.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
