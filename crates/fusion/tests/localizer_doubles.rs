@@ -261,3 +261,67 @@ fn camera_time_offset_configured_matches_and_wrong_is_worse() {
     assert!(a_right <= a_base * 1.1 + 1e-3, "{a_right} vs {a_base}");
     assert!(a_wrong > 1.5 * a_right, "{a_wrong} vs {a_right}");
 }
+
+/// Runs frames by hand: each fix registers from the estimate at its capture time and is
+/// applied `latency_s` later; returns the corrected state at every capture time, read back
+/// from the history right after that fix was applied.
+fn corrected_at_capture(
+    p: &LocalizerParams,
+    seq: &Sequence,
+    f: Flight,
+    latency_s: f64,
+) -> Vec<Pose> {
+    let init = Init {
+        origin: seq.origin,
+        rest: &seq.calibration,
+        fallback_rest: &[],
+    };
+    let mut loc = Localizer::new(p, &init, PassThrough, FakeIcp::new(f, 9)).expect("valid setup");
+    let lat = (latency_s * 1e9).round() as i64;
+    let (mut next, mut pending, mut out) = (0usize, std::collections::VecDeque::new(), Vec::new());
+    for rec in &seq.imu {
+        loc.on_imu(rec);
+        while next < seq.frames.len() && loc.cloud.capture_time(&seq.frames[next]) <= rec.sample.t {
+            let t_cap = loc.cloud.capture_time(&seq.frames[next]);
+            let predicted = loc.imu.estimate_at(t_cap);
+            pending.push_back(loc.cloud.on_frame(&seq.frames[next], &predicted));
+            next += 1;
+        }
+        while pending
+            .front()
+            .is_some_and(|c: &maploc_fusion::Correction| c.t_capture + lat <= rec.sample.t)
+        {
+            let c = pending.pop_front().expect("checked");
+            loc.apply_correction(&c);
+            out.push(loc.imu.estimate_at(c.t_capture).t_map_imu);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_late_fix_gives_the_same_state_at_its_capture_time_as_a_prompt_one() {
+    // Noise-free IMU (constant biases) and fixes independent of their start: the delayed
+    // correction, the gate and the re-propagation must reproduce the zero-latency filter at
+    // every capture time, so the only cost of latency is the open-loop prediction from the
+    // capture time to now.
+    let f = Flight::figure_eight();
+    let noise = Noise {
+        accel: 0.0,
+        gyro: 0.0,
+        accel_bias: nalgebra::Vector3::zeros(),
+        ..Noise::default()
+    };
+    let seq = sequence(&f, 3.0, 250.0, 30.0, &noise, 3);
+    let p = params(Mode::Eskf);
+    let prompt = corrected_at_capture(&p, &seq, f, 0.0);
+    assert!(prompt.len() >= 85, "{} fixes", prompt.len());
+    for lat in [0.1, 0.3] {
+        let late = corrected_at_capture(&p, &seq, f, lat);
+        assert!(late.len() + (lat * 30.0).ceil() as usize + 1 >= prompt.len());
+        for (k, (a, b)) in prompt.iter().zip(&late).enumerate() {
+            let d = right_difference(a, b).norm();
+            assert!(d < 1e-9, "latency {lat}, fix {k}: states differ by {d}");
+        }
+    }
+}
