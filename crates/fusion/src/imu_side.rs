@@ -105,7 +105,11 @@ pub fn gravity_in_map(params: &LocalizerParams, init: &Init) -> Result<Vector3<f
                 .into(),
         );
     }
-    let ba = params.eskf.initial_accel_bias.map(Vector3::from).unwrap_or_default();
+    let ba = params
+        .eskf
+        .initial_accel_bias
+        .map(Vector3::from)
+        .unwrap_or_default();
     let f = rest.iter().map(|r| r.sample.accel).sum::<Vector3<f64>>() / rest.len() as f64 - ba;
     if f.norm() < 1.0 {
         return Err(format!(
@@ -129,7 +133,11 @@ impl ImuSide {
                 };
                 let n = rest.len().max(1) as f64;
                 let bg = rest.iter().map(|r| r.sample.gyro).sum::<Vector3<f64>>() / n;
-                let ba = params.eskf.initial_accel_bias.map(Vector3::from).unwrap_or_default();
+                let ba = params
+                    .eskf
+                    .initial_accel_bias
+                    .map(Vector3::from)
+                    .unwrap_or_default();
                 let rest_force = if rest.is_empty() {
                     init.origin.rotation.inverse() * -gravity_map
                 } else {
