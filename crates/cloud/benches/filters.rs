@@ -12,8 +12,8 @@
 use std::hint::black_box;
 use std::path::PathBuf;
 
-use criterion::measurement::{Measurement, ValueFormatter, WallTime};
-use criterion::{criterion_main, Criterion, Throughput};
+use criterion::measurement::Measurement;
+use criterion::{criterion_main, Criterion};
 use maploc_cloud::filters::{
     remove_nan, EdgeFilter, EdgeFilterParams, FilterChain, FilterChainParams, RadiusOutlierRemoval,
     StatisticalOutlierRemoval, VoxelGrid,
@@ -21,6 +21,10 @@ use maploc_cloud::filters::{
 use maploc_cloud::projection::{project_depth, DepthRange};
 use maploc_geom::cloud::Point;
 use maploc_geom::{DepthFrame, Intrinsics, MonoTime, PointCloud};
+
+// One thread-CPU-time measurement for every crate's benches (register owns the file).
+#[path = "../../register/benches/cpu_time.rs"]
+mod cpu_time;
 
 const KINECT: Intrinsics = Intrinsics {
     fx: 525.0,
@@ -206,74 +210,6 @@ fn bench_outliers<M: Measurement + 'static>(c: &mut Criterion<M>) {
     g.finish();
 }
 
-/// Nanoseconds of CPU time consumed by the calling thread (wall time where unsupported).
-fn thread_cpu_ns() -> u64 {
-    #[cfg(target_os = "linux")]
-    {
-        #[repr(C)]
-        struct Timespec {
-            tv_sec: i64,
-            tv_nsec: i64,
-        }
-        extern "C" {
-            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
-        }
-        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
-        let mut ts = Timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: clock_gettime writes one timespec through a valid pointer; libc is linked by std.
-        if unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
-            return ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64;
-        }
-    }
-    use std::sync::OnceLock;
-    static START: OnceLock<std::time::Instant> = OnceLock::new();
-    START
-        .get_or_init(std::time::Instant::now)
-        .elapsed()
-        .as_nanos() as u64
-}
-
-/// Criterion measurement of thread CPU time, formatted like wall time (ns, µs, ms).
-struct ThreadCpuTime;
-
-impl Measurement for ThreadCpuTime {
-    type Intermediate = u64;
-    type Value = u64;
-    fn start(&self) -> u64 {
-        thread_cpu_ns()
-    }
-    fn end(&self, start: u64) -> u64 {
-        thread_cpu_ns().saturating_sub(start)
-    }
-    fn add(&self, a: &u64, b: &u64) -> u64 {
-        a + b
-    }
-    fn zero(&self) -> u64 {
-        0
-    }
-    fn to_f64(&self, v: &u64) -> f64 {
-        *v as f64
-    }
-    fn formatter(&self) -> &dyn ValueFormatter {
-        self
-    }
-}
-
-impl ValueFormatter for ThreadCpuTime {
-    fn scale_values(&self, typical_ns: f64, values: &mut [f64]) -> &'static str {
-        WallTime.formatter().scale_values(typical_ns, values)
-    }
-    fn scale_throughputs(&self, typical: f64, t: &Throughput, values: &mut [f64]) -> &'static str {
-        WallTime.formatter().scale_throughputs(typical, t, values)
-    }
-    fn scale_for_machines(&self, values: &mut [f64]) -> &'static str {
-        WallTime.formatter().scale_for_machines(values)
-    }
-}
-
 fn run_all<M: Measurement + 'static>(mut c: Criterion<M>) {
     bench_frame(&mut c);
     bench_outliers(&mut c);
@@ -281,12 +217,12 @@ fn run_all<M: Measurement + 'static>(mut c: Criterion<M>) {
 }
 
 fn benches() {
-    if std::env::var_os("MAPLOC_BENCH_WALL").is_some() {
+    if cpu_time::use_wall_clock() {
         run_all(Criterion::default().configure_from_args());
     } else {
         run_all(
             Criterion::default()
-                .with_measurement(ThreadCpuTime)
+                .with_measurement(cpu_time::ThreadCpuTime)
                 .configure_from_args(),
         );
     }
