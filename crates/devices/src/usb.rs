@@ -583,6 +583,15 @@ mod tests {
         }
     }
 
+    /// The fix text `maploc devices` prints for the first unit found under `f`.
+    fn first_unit_fix(f: &Fake, u: &UserIdentity) -> String {
+        let g = Groups::load(&f.roots.group_file);
+        let ScanOutcome::Units(units) = scan(&f.roots, u) else {
+            panic!("expected a unit in the fake sysfs tree")
+        };
+        fix_text(&units[0], u, &g).expect("a fix for this unit")
+    }
+
     #[test]
     fn no_usb_subsystem_and_nothing_plugged_in_say_so_plainly() {
         let f = fake();
@@ -712,11 +721,7 @@ mod tests {
         );
         add_hidraw(&f, "1-2", "hidraw0", 0o660);
         let u = user(&f, false);
-        let g = Groups::load(&f.roots.group_file);
-        let ScanOutcome::Units(units) = scan(&f.roots, &u) else {
-            panic!()
-        };
-        let fix = fix_text(&units[0], &u, &g).unwrap();
+        let fix = first_unit_fix(&f, &u);
         assert!(
             fix.contains("hidraw0 is mode 0660") && fix.contains("group plugdev"),
             "{fix}"
@@ -728,11 +733,7 @@ mod tests {
         add_device(&f2, "1-2", ("06c2", "0033"), (1, 7), None, "0505", 0o660);
         add_hidraw(&f2, "1-2", "hidraw1", 0o600);
         let u2 = user(&f2, true);
-        let g2 = Groups::load(&f2.roots.group_file);
-        let ScanOutcome::Units(units) = scan(&f2.roots, &u2) else {
-            panic!()
-        };
-        let fix = fix_text(&units[0], &u2, &g2).unwrap();
+        let fix = first_unit_fix(&f2, &u2);
         assert!(
             fix.contains("systemd/70-maploc-phidgetspatial.rules") && !fix.contains("usermod"),
             "{fix}"
@@ -744,11 +745,7 @@ mod tests {
         let f = fake();
         add_device(&f, "1-2", ("06c2", "0033"), (1, 7), None, "0402", 0o666);
         let u = user(&f, true);
-        let g = Groups::load(&f.roots.group_file);
-        let ScanOutcome::Units(units) = scan(&f.roots, &u) else {
-            panic!()
-        };
-        let fix = fix_text(&units[0], &u, &g).unwrap();
+        let fix = first_unit_fix(&f, &u);
         assert!(
             fix.contains("no hidraw node") && fix.contains("usbhid") && fix.contains("06c2:0033"),
             "{fix}"
@@ -757,10 +754,7 @@ mod tests {
         let f = fake();
         add_device(&f, "1-1", ("1d27", "0600"), (1, 5), None, "0001", 0o666);
         fs::remove_file(f.roots.dev.join("bus/usb/001/005")).unwrap();
-        let ScanOutcome::Units(units) = scan(&f.roots, &u) else {
-            panic!()
-        };
-        let fix = fix_text(&units[0], &u, &g).unwrap();
+        let fix = first_unit_fix(&f, &u);
         assert!(fix.contains("bus/usb/001/005 is missing"), "{fix}");
     }
 }
