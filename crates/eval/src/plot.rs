@@ -184,6 +184,23 @@ fn bounds<'a>(it: impl Iterator<Item = &'a Series>) -> ((f64, f64), (f64, f64)) 
     (x, y)
 }
 
+/// The legend of the series drawn so far, in the upper right corner.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+) -> Result<(), PlotError> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(draw_err)
+}
+
 fn draw_series<'a, DB: DrawingBackend + 'a>(
     chart: &mut ChartContext<
         'a,
@@ -273,13 +290,7 @@ fn draw_top_view<DB: DrawingBackend>(
     for s in &v.trajectories {
         draw_series(&mut chart, s)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(draw_err)
+    draw_legend(&mut chart)
 }
 
 fn draw_time_series<DB: DrawingBackend>(
@@ -305,13 +316,7 @@ fn draw_time_series<DB: DrawingBackend>(
     for s in &p.series {
         draw_series(&mut chart, s)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(draw_err)
+    draw_legend(&mut chart)
 }
 
 /// The `maploc eval` figure: top view of ground truth and (aligned) estimate, optionally over
