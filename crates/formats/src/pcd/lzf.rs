@@ -141,62 +141,54 @@ impl Compressor {
         let mut lit = 0usize; // its length so far
         op += 1;
         let mut i = 0usize;
-        while i + 2 < n {
-            let h = hash(input[i], input[i + 1], input[i + 2]);
-            let cand = self.table[h] as usize;
-            self.table[h] = (i + 1) as u32;
-            if cand > 0 {
-                let cand = cand - 1;
-                let distance = i - cand;
-                if distance <= MAX_OFFSET && input[cand..cand + 3] == input[i..i + 3] {
-                    let max = MAX_MATCH.min(n - i);
-                    let mut len = 3;
-                    while len < max && input[cand + len] == input[i + len] {
-                        len += 1;
-                    }
-                    // Close the literal run, or reuse its unused control byte.
-                    if lit > 0 {
-                        buf[ctrl] = (lit - 1) as u8;
-                    } else {
-                        op -= 1;
-                    }
-                    let l = len - 2;
-                    let off = distance - 1;
-                    if l < 7 {
-                        buf[op] = ((l << 5) | (off >> 8)) as u8;
-                        op += 1;
-                    } else {
-                        buf[op] = ((7 << 5) | (off >> 8)) as u8;
-                        buf[op + 1] = (l - 7) as u8;
-                        op += 2;
-                    }
-                    buf[op] = (off & 0xff) as u8;
-                    op += 1;
-                    i += len;
-                    // Index the two positions before the next one (as liblzf's fast mode).
-                    for k in i.saturating_sub(2)..i {
-                        if k + 2 < n {
-                            self.table[hash(input[k], input[k + 1], input[k + 2])] = (k + 1) as u32;
+        while i < n {
+            // A back-reference needs three bytes to match; the last two are always literals.
+            if i + 2 < n {
+                let h = hash(input[i], input[i + 1], input[i + 2]);
+                let cand = self.table[h] as usize;
+                self.table[h] = (i + 1) as u32;
+                if cand > 0 {
+                    let cand = cand - 1;
+                    let distance = i - cand;
+                    if distance <= MAX_OFFSET && input[cand..cand + 3] == input[i..i + 3] {
+                        let max = MAX_MATCH.min(n - i);
+                        let mut len = 3;
+                        while len < max && input[cand + len] == input[i + len] {
+                            len += 1;
                         }
+                        // Close the literal run, or reuse its unused control byte.
+                        if lit > 0 {
+                            buf[ctrl] = (lit - 1) as u8;
+                        } else {
+                            op -= 1;
+                        }
+                        let l = len - 2;
+                        let off = distance - 1;
+                        if l < 7 {
+                            buf[op] = ((l << 5) | (off >> 8)) as u8;
+                            op += 1;
+                        } else {
+                            buf[op] = ((7 << 5) | (off >> 8)) as u8;
+                            buf[op + 1] = (l - 7) as u8;
+                            op += 2;
+                        }
+                        buf[op] = (off & 0xff) as u8;
+                        op += 1;
+                        i += len;
+                        // Index the two positions before the next one (as liblzf's fast mode).
+                        for k in i.saturating_sub(2)..i {
+                            if k + 2 < n {
+                                self.table[hash(input[k], input[k + 1], input[k + 2])] =
+                                    (k + 1) as u32;
+                            }
+                        }
+                        ctrl = op;
+                        op += 1;
+                        lit = 0;
+                        continue;
                     }
-                    ctrl = op;
-                    op += 1;
-                    lit = 0;
-                    continue;
                 }
             }
-            buf[op] = input[i];
-            op += 1;
-            lit += 1;
-            i += 1;
-            if lit == MAX_LITERAL {
-                buf[ctrl] = (lit - 1) as u8;
-                ctrl = op;
-                op += 1;
-                lit = 0;
-            }
-        }
-        while i < n {
             buf[op] = input[i];
             op += 1;
             lit += 1;
