@@ -1,0 +1,936 @@
+//! The localizer's full matrix: every case of `sim_e2e.rs` (which runs one seed per case in
+//! CI) over several seeds, printed as one table per case with a median and a worst row.
+//!
+//! ```text
+//! cargo test --release -p maploc-fusion --test matrix -- --ignored --nocapture
+//! ```
+//!
+//! - `MAPLOC_MATRIX_SEEDS=N` (default 5): seeds 1..=N; seed `s` is the simulator seed of every
+//!   case in row `s`.
+//! - `MAPLOC_MATRIX_CASES=2,7` (default all): only those cases, numbered as printed.
+//! - `MAPLOC_MATRIX_THREADS=N` (default: the machine's cores): runs in parallel; the figures
+//!   do not depend on it (every run is deterministic and independent).
+//!
+//! A measurement, not a gate: the only assertions are sanity checks. A run that errors or
+//! panics fails the command, naming its case and seed, after the tables of the others.
+//! Conditions are those of `sim_e2e.rs`: tilted map, origin perturbed by 5 cm / 3 deg, ESKF
+//! noise densities 2x the simulated ones, 160x120 depth, same sequence lengths.
+
+use std::fmt::Write as _;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use maploc_fusion::driver::{self, DriverParams, FrameLog, RunResult};
+use maploc_fusion::engine::{build_localizer, EngineParams};
+use maploc_fusion::params::Extrinsic;
+use maploc_fusion::{LocalizerParams, Mode, TrackingState};
+use maploc_geom::pose::{pose_distance, right_difference};
+use maploc_sim::{simulate, MapTilt, OriginError, SceneKind, SimConfig, SimOutput, TrajectoryKind};
+use nalgebra::Vector6;
+
+// ---------------------------------------------------------------------------------------
+// Runs (the helpers mirror sim_e2e.rs, with errors that name the case and seed)
+// ---------------------------------------------------------------------------------------
+
+/// How far off the configured noise densities are from the simulated ones (sim_e2e.rs).
+const OFF: f64 = 0.5;
+
+fn config(trajectory: TrajectoryKind, secs: f64, seed: u64) -> SimConfig {
+    let mut c = SimConfig::small(trajectory, secs);
+    c.seed = seed;
+    c.map_tilt = Some(MapTilt::default());
+    c.origin_error = Some(OriginError::default());
+    c
+}
+
+fn sim(cfg: &SimConfig, what: &str) -> SimOutput {
+    simulate(cfg).unwrap_or_else(|e| panic!("{what}, seed {}: simulate: {e}", cfg.seed))
+}
+
+/// ESKF parameters for a simulated rig: the rig as configured, noise densities 2x off.
+fn eskf(cfg: &SimConfig) -> LocalizerParams {
+    let mut p = LocalizerParams::default();
+    p.rig.t_imu_cam = Extrinsic::from_pose(&cfg.t_imu_cam);
+    p.rig.camera_time_offset_s = -cfg.camera.time_offset_s;
+    let rate = cfg.imu.rate_hz;
+    p.eskf.accel_noise_density = OFF * cfg.imu.noise.accel_white_mps2 / rate.sqrt();
+    p.eskf.gyro_noise_density = OFF * cfg.imu.noise.gyro_white_radps / rate.sqrt();
+    p.eskf.accel_bias_random_walk = OFF * cfg.imu.noise.accel_bias_walk;
+    p.eskf.gyro_bias_random_walk = OFF * cfg.imu.noise.gyro_bias_walk;
+    p
+}
+
+fn run(sim: &SimOutput, p: &LocalizerParams, latency_s: f64, what: &str) -> RunResult {
+    let seed = sim.config.seed;
+    let mut loc = build_localizer(p, &EngineParams::default(), &sim.map, &sim.sequence)
+        .unwrap_or_else(|e| panic!("{what}, seed {seed}: build_localizer: {e}"));
+    let r = driver::run(
+        &mut loc,
+        &sim.sequence,
+        &DriverParams {
+            latency_s,
+            single_worker: false,
+        },
+        &mut || 0,
+        &mut |_| {},
+    );
+    assert_eq!(
+        r.estimates.len(),
+        sim.sequence.ground_truth.len(),
+        "{what}, seed {seed}: one estimate per IMU sample"
+    );
+    r
+}
+
+/// Position (m) and rotation (rad) error of every estimate, with its time (s).
+fn per_sample_errors(r: &RunResult, sim: &SimOutput) -> Vec<(f64, f64, f64)> {
+    r.estimates
+        .iter()
+        .zip(&sim.sequence.ground_truth)
+        .map(|(e, g)| {
+            assert_eq!(e.t, g.t, "estimate and truth stamps differ");
+            (
+                e.t.as_secs_f64(),
+                (e.t_map_imu.translation.vector - g.pose.translation.vector).norm(),
+                e.t_map_imu.rotation.angle_to(&g.pose.rotation),
+            )
+        })
+        .collect()
+}
+
+/// ATE (m) and rotation RMSE (deg) of estimates from `from_s` on; infinite when none.
+fn errors(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
+    let (mut s, mut q, mut n) = (0.0, 0.0, 0usize);
+    for (t, dp, dr) in per_sample_errors(r, sim) {
+        if t >= from_s {
+            s += dp * dp;
+            q += dr * dr;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return (f64::INFINITY, f64::INFINITY);
+    }
+    ((s / n as f64).sqrt(), (q / n as f64).sqrt().to_degrees())
+}
+
+/// Mean position NEES over one estimate per 8 IMU samples after `from_s`, and the effective
+/// number of independent samples behind that mean.
+fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
+    let mut v = Vec::new();
+    for (e, g) in r
+        .estimates
+        .iter()
+        .zip(&sim.sequence.ground_truth)
+        .step_by(8)
+    {
+        if e.t.as_secs_f64() < from_s {
+            continue;
+        }
+        let d = e.t_map_imu.translation.vector - g.pose.translation.vector;
+        let Some(inv) = e.position_covariance_map().try_inverse() else {
+            return (f64::NAN, 0.0);
+        };
+        v.push((d.transpose() * inv * d)[(0, 0)]);
+    }
+    if v.is_empty() {
+        return (f64::NAN, 0.0);
+    }
+    (
+        v.iter().sum::<f64>() / v.len() as f64,
+        effective_samples(&v),
+    )
+}
+
+/// n / (1 + 2 sum rho_k) over the initial positive autocorrelation sequence (Geyer).
+fn effective_samples(v: &[f64]) -> f64 {
+    let n = v.len();
+    let m = v.iter().sum::<f64>() / n as f64;
+    let c = |k: usize| {
+        v.iter()
+            .zip(&v[k..])
+            .map(|(a, b)| (a - m) * (b - m))
+            .sum::<f64>()
+            / n as f64
+    };
+    let c0 = c(0).max(1e-300);
+    let mut sum = 0.0;
+    for k in 1..n / 2 {
+        let rho = c(k) / c0;
+        if rho <= 0.0 {
+            break;
+        }
+        sum += rho;
+    }
+    n as f64 / (1.0 + 2.0 * sum)
+}
+
+/// Rejections per reason, for the note column ("" when none).
+fn rejections(r: &RunResult) -> String {
+    r.stats
+        .rejected_by_reason
+        .iter()
+        .map(|(k, n)| format!("{k}={n}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Length of the true path, metres (shows that the flights differ).
+fn path_length(sim: &SimOutput) -> f64 {
+    sim.sequence
+        .ground_truth
+        .windows(2)
+        .map(|w| (w[1].pose.translation.vector - w[0].pose.translation.vector).norm())
+        .sum()
+}
+
+fn lost_frames(frames: &[FrameLog]) -> usize {
+    frames
+        .iter()
+        .filter(|f| f.state == TrackingState::Lost)
+        .count()
+}
+
+// ---------------------------------------------------------------------------------------
+// Cases: each returns one row of figures for one seed
+// ---------------------------------------------------------------------------------------
+
+/// One seed's figures of a case, in the case's column order, and a free-text note.
+struct Row {
+    values: Vec<f64>,
+    note: String,
+}
+
+const FLIGHT_COLS: &[Col] = &[
+    Col::new("path m", Worse::Low, 2),
+    Col::new("ATE cm", Worse::High, 2),
+    Col::new("rot deg", Worse::High, 3),
+    Col::new("LOST fr", Worse::High, 0),
+    Col::new("frames", Worse::Low, 0),
+    Col::new("processed", Worse::Low, 0),
+    Col::new("accepted", Worse::Low, 0),
+    Col::new("rejected", Worse::High, 0),
+    Col::new("NEES", Worse::FarFrom(3.0), 2),
+    Col::new("n_eff", Worse::Low, 1),
+    Col::new("band +-", Worse::High, 2),
+    Col::new("band pos", Worse::FarFrom(0.0), 2),
+    Col::new("thesis ATE", Worse::High, 2),
+    Col::new("thesis rot", Worse::High, 3),
+];
+
+/// A flight of `secs` seconds: the ESKF and thesis mode on the same simulated sequence.
+fn flight(kind: TrajectoryKind, secs: f64, seed: u64) -> Row {
+    let what = format!("flight {kind:?}");
+    let cfg = config(kind, secs, seed);
+    let sim = sim(&cfg, &what);
+    let p = eskf(&cfg);
+    let r = run(&sim, &p, 0.0, &what);
+    let (ate, rot) = errors(&r, &sim, 0.0);
+    let (nees, n_eff) = mean_nees(&r, &sim, 1.0);
+    // 95 % band of the mean of n_eff independent chi2(3) draws: 3 +- 1.96 sqrt(6 / n_eff).
+    let half = 1.96 * (6.0 / n_eff).sqrt();
+    let thesis_p = LocalizerParams {
+        mode: Mode::Thesis,
+        ..p
+    };
+    let t = run(&sim, &thesis_p, 0.0, &format!("{what} (thesis mode)"));
+    let (t_ate, t_rot) = errors(&t, &sim, 0.0);
+    let mut note = rejections(&r);
+    if r.lost_samples() > 0 {
+        let _ = write!(note, " LOST {:.2} s", r.seconds_lost);
+    }
+    if r.frames_dropped > 0 {
+        let _ = write!(note, " dropped={}", r.frames_dropped);
+    }
+    let _ = write!(
+        note,
+        " | thesis: accepted {}/{}, LOST fr {}",
+        t.frames_accepted(),
+        t.frames_total,
+        lost_frames(&t.frames)
+    );
+    Row {
+        values: vec![
+            path_length(&sim),
+            ate * 100.0,
+            rot,
+            lost_frames(&r.frames) as f64,
+            r.frames_total as f64,
+            r.frames.len() as f64,
+            r.frames_accepted() as f64,
+            r.frames_rejected() as f64,
+            nees,
+            n_eff,
+            half,
+            (nees - 3.0) / half,
+            t_ate * 100.0,
+            t_rot,
+        ],
+        note: note.trim().to_string(),
+    }
+}
+
+const DELAY_COLS: &[Col] = &[
+    Col::new("0 ms cm", Worse::High, 2),
+    Col::new("100 ms cm", Worse::High, 2),
+    Col::new("300 ms cm", Worse::High, 2),
+    Col::new("100/0", Worse::High, 2),
+    Col::new("300/0", Worse::High, 2),
+    Col::new("naive 100", Worse::Low, 2),
+    Col::new("naive 300", Worse::Low, 2),
+    Col::new("naive/comp 100", Worse::Low, 1),
+];
+
+/// Emulated processing latency 0 / 100 / 300 ms, and the late fix applied as if current
+/// (delay compensation off) at 100 and 300 ms. ATE from 0.5 s on.
+fn delayed_fixes(seed: u64) -> Row {
+    let what = "delayed fixes";
+    let cfg = config(TrajectoryKind::Figure8, 3.0, seed);
+    let sim = sim(&cfg, what);
+    let p = eskf(&cfg);
+    let naive = LocalizerParams {
+        eskf: maploc_fusion::params::EskfParams {
+            delay_compensation: false,
+            ..p.eskf
+        },
+        ..p
+    };
+    let mut note = String::new();
+    let mut ate = |params: &LocalizerParams, latency: f64, label: &str| {
+        let r = run(&sim, params, latency, &format!("{what} {label}"));
+        if r.lost_samples() > 0 {
+            let _ = write!(note, " {label}: LOST {:.2} s", r.seconds_lost);
+        }
+        errors(&r, &sim, 0.5).0
+    };
+    let a0 = ate(&p, 0.0, "0 ms");
+    let a100 = ate(&p, 0.1, "100 ms");
+    let a300 = ate(&p, 0.3, "300 ms");
+    let n100 = ate(&naive, 0.1, "naive 100 ms");
+    let n300 = ate(&naive, 0.3, "naive 300 ms");
+    Row {
+        values: vec![
+            a0 * 100.0,
+            a100 * 100.0,
+            a300 * 100.0,
+            a100 / a0,
+            a300 / a0,
+            n100 * 100.0,
+            n300 * 100.0,
+            n100 / a100,
+        ],
+        note: note.trim().to_string(),
+    }
+}
+
+const KIDNAP_COLS: &[Col] = &[
+    Col::new("jump m", Worse::Low, 2),
+    Col::new("jump deg", Worse::Low, 1),
+    Col::new("to LOST s", Worse::High, 2),
+    Col::new("to TRACKING s", Worse::High, 2),
+    Col::new("ATE after cm", Worse::High, 2),
+];
+
+/// A kidnap at 1.5 s: time from the jump to the first LOST estimate and to TRACKING again,
+/// then the ATE from 0.5 s after re-acquisition on ("never" = infinite).
+fn kidnap(seed: u64) -> Row {
+    let what = "kidnap";
+    let mut cfg = config(TrajectoryKind::Figure8, 3.2, seed);
+    cfg.kidnap = Some(maploc_sim::Kidnap {
+        t_s: 1.5,
+        ..Default::default()
+    });
+    let sim = sim(&cfg, what);
+    let k = sim
+        .kidnap
+        .as_ref()
+        .unwrap_or_else(|| panic!("{what}, seed {seed}: no jump injected"));
+    let r = run(&sim, &eskf(&cfg), 0.0, what);
+    let after: Vec<_> = r.estimates.iter().filter(|e| e.t >= k.t).collect();
+    let lost = after.iter().find(|e| e.state == TrackingState::Lost);
+    let back = lost.and_then(|l| {
+        after
+            .iter()
+            .find(|e| e.t > l.t && e.state == TrackingState::Tracking)
+    });
+    let since =
+        |e: Option<&&maploc_fusion::PoseEstimate>| e.map_or(f64::INFINITY, |e| e.t.secs_since(k.t));
+    let ate_after = back.map_or(f64::INFINITY, |b| {
+        errors(&r, &sim, b.t.as_secs_f64() + 0.5).0
+    });
+    Row {
+        values: vec![
+            k.translation_m,
+            k.rotation_rad.to_degrees(),
+            since(lost),
+            since(back),
+            ate_after * 100.0,
+        ],
+        note: rejections(&r),
+    }
+}
+
+const ORIGIN_COLS: &[Col] = &[
+    Col::new("start cm", Worse::Low, 1),
+    Col::new("start deg", Worse::Low, 1),
+    Col::new("converged s", Worse::High, 2),
+    Col::new("ATE>1s cm", Worse::High, 2),
+    Col::new("rot>1s deg", Worse::High, 3),
+    Col::new("final cm", Worse::High, 2),
+    Col::new("LOST %", Worse::High, 1),
+    Col::new("accepted", Worse::Low, 0),
+];
+
+/// Position and rotation error under which an estimate counts as converged.
+const CONVERGED_M: f64 = 0.02;
+const CONVERGED_DEG: f64 = 1.0;
+
+/// A 30 cm / 20 deg wrong origin: the time from which every estimate stays within 2 cm and
+/// 1 deg of the truth ("never" when the last one is not), and the errors after 1 s.
+fn wrong_origin(seed: u64) -> Row {
+    let what = "wrong origin";
+    let mut cfg = config(TrajectoryKind::Figure8, 2.0, seed);
+    cfg.origin_error = Some(OriginError {
+        translation_m: 0.3,
+        rotation_deg: 20.0,
+    });
+    let sim = sim(&cfg, what);
+    let mut p = eskf(&cfg);
+    p.eskf.initial_sigma_position = 0.3;
+    p.eskf.initial_sigma_rotation = 20f64.to_radians();
+    let r = run(&sim, &p, 0.0, what);
+    let errs = per_sample_errors(&r, &sim);
+    let t0 = errs.first().map_or(0.0, |e| e.0);
+    let converged = errs
+        .iter()
+        .rposition(|&(_, dp, dr)| dp >= CONVERGED_M || dr.to_degrees() >= CONVERGED_DEG)
+        .map_or(Some(t0), |i| errs.get(i + 1).map(|e| e.0))
+        .map_or(f64::INFINITY, |t| t - t0);
+    let (start_m, start_rad) = pose_distance(&sim.sequence.origin, &sim.true_origin);
+    let (ate, rot) = errors(&r, &sim, 1.0);
+    let final_m = errs.last().map_or(f64::NAN, |e| e.1);
+    Row {
+        values: vec![
+            start_m * 100.0,
+            start_rad.to_degrees(),
+            converged,
+            ate * 100.0,
+            rot,
+            final_m * 100.0,
+            100.0 * r.lost_samples() as f64 / r.estimates.len() as f64,
+            r.frames_accepted() as f64,
+        ],
+        note: rejections(&r),
+    }
+}
+
+const CORRIDOR_COLS: &[Col] = &[
+    Col::new("partial %", Worse::Low, 1),
+    Col::new("DEGRADED %", Worse::Low, 1),
+    Col::new("TRACKING %", Worse::High, 1),
+    Col::new("LOST %", Worse::High, 1),
+    Col::new("weak trans", Worse::Low, 3),
+    Col::new("max |e_w| cm", Worse::High, 2),
+    Col::new("max |e_w|/sig", Worse::High, 2),
+    Col::new("% > 3 sig", Worse::High, 2),
+];
+
+/// A hover in the corridor (level map): share of frames fused as partial and of estimates
+/// after 0.5 s per state; the weak direction of the first partial fix (its translation share
+/// of the unit 6-vector), and the estimate's error along it, in cm and in its reported sigma.
+fn corridor(seed: u64) -> Row {
+    let what = "corridor";
+    let mut cfg = config(TrajectoryKind::Hover, 2.0, seed);
+    cfg.scene = SceneKind::Corridor;
+    cfg.map_tilt = None;
+    let sim = sim(&cfg, what);
+    let r = run(&sim, &eskf(&cfg), 0.0, what);
+    let partial = r.frames.iter().filter(|f| f.verdict == "partial").count();
+    let weak = r
+        .frames
+        .iter()
+        .filter(|f| f.verdict == "partial")
+        .chain(&r.frames)
+        .find_map(|f| f.weakest_direction)
+        .map(|w| Vector6::from_column_slice(&w));
+    let tail: Vec<_> = r
+        .estimates
+        .iter()
+        .zip(&sim.sequence.ground_truth)
+        .filter(|(e, _)| e.t.as_secs_f64() > 0.5)
+        .collect();
+    let share = |s: TrackingState| {
+        100.0 * tail.iter().filter(|(e, _)| e.state == s).count() as f64 / tail.len() as f64
+    };
+    let (mut max_e, mut max_z, mut outside) = (0.0f64, 0.0f64, 0usize);
+    if let Some(w) = weak {
+        for (e, g) in &tail {
+            let along = w.dot(&right_difference(&e.t_map_imu, &g.pose)).abs();
+            let sigma = (w.transpose() * e.covariance * w)[(0, 0)].max(0.0).sqrt();
+            max_e = max_e.max(along);
+            max_z = max_z.max(along / sigma);
+            outside += (along > 3.0 * sigma) as usize;
+        }
+    }
+    let nan_without = |x: f64| if weak.is_some() { x } else { f64::NAN };
+    Row {
+        values: vec![
+            100.0 * partial as f64 / r.frames.len().max(1) as f64,
+            share(TrackingState::Degraded),
+            share(TrackingState::Tracking),
+            share(TrackingState::Lost),
+            nan_without(weak.map_or(0.0, |w| w.rows(3, 3).norm_squared())),
+            nan_without(max_e * 100.0),
+            nan_without(max_z),
+            nan_without(100.0 * outside as f64 / tail.len().max(1) as f64),
+        ],
+        note: if weak.is_none() {
+            "no frame reported a weak direction".to_string()
+        } else {
+            rejections(&r)
+        },
+    }
+}
+
+const RIG_COLS: &[Col] = &[
+    Col::new("default cm", Worse::High, 2),
+    Col::new("right cm", Worse::High, 2),
+    Col::new("wrong cm", Worse::Low, 2),
+    Col::new("right/default", Worse::High, 2),
+    Col::new("wrong/right", Worse::Low, 1),
+];
+
+/// The default rig, and another (extrinsic moved by ~7 cm / ~5 deg, camera stamps 20 ms
+/// off) configured right and configured as the default rig. ATE from 0.5 s on.
+fn other_rig(seed: u64) -> Row {
+    let what = "other rig";
+    let base_cfg = config(TrajectoryKind::Figure8, 2.5, seed);
+    let base = sim(&base_cfg, what);
+    let (a_base, _) = errors(
+        &run(&base, &eskf(&base_cfg), 0.0, "other rig: default"),
+        &base,
+        0.5,
+    );
+    let mut cfg = base_cfg.clone();
+    cfg.t_imu_cam = maploc_geom::Pose::from_parts(
+        nalgebra::Translation3::new(0.05, 0.03, -0.04),
+        nalgebra::UnitQuaternion::from_euler_angles(0.04, -0.06, 0.05),
+    ) * cfg.t_imu_cam;
+    cfg.camera.time_offset_s = 0.02;
+    let other = sim(&cfg, what);
+    let (a_right, _) = errors(
+        &run(&other, &eskf(&cfg), 0.0, "other rig: configured"),
+        &other,
+        0.5,
+    );
+    let (a_wrong, _) = errors(
+        &run(&other, &eskf(&base_cfg), 0.0, "other rig: as default"),
+        &other,
+        0.5,
+    );
+    Row {
+        values: vec![
+            a_base * 100.0,
+            a_right * 100.0,
+            a_wrong * 100.0,
+            a_right / a_base,
+            a_wrong / a_right,
+        ],
+        note: String::new(),
+    }
+}
+
+const FLYING_COLS: &[Col] = &[
+    Col::new("labelled", Worse::Low, 0),
+    Col::new("removed %", Worse::Low, 1),
+    Col::new("surface kept %", Worse::Low, 2),
+];
+
+/// The default `[frame]` edge filter on 1 s of the room at 320x240 against the simulator's
+/// labelled flying pixels.
+fn flying_pixels(seed: u64) -> Row {
+    let mut cfg = config(TrajectoryKind::Figure8, 1.0, seed);
+    cfg.camera.width = 320;
+    cfg.camera.height = 240;
+    let sim = sim(&cfg, "flying pixels");
+    let chain = maploc_cloud::FilterChainParams::default();
+    let mut edge =
+        maploc_cloud::filters::EdgeFilter::new(chain.edge.expect("default has the edge filter"));
+    let (mut flying, mut flying_kept, mut surface, mut surface_kept) = (0usize, 0, 0, 0);
+    let mut out = maploc_geom::PointCloud::new();
+    let mut is_flying = Vec::new();
+    for (f, labels) in sim.sequence.frames.iter().zip(&sim.flying_pixels) {
+        edge.apply(&f.cloud, &mut out);
+        assert_eq!(
+            out.len(),
+            f.cloud.len(),
+            "the edge filter keeps the organization"
+        );
+        is_flying.clear();
+        is_flying.resize(f.cloud.len(), false);
+        for &i in labels {
+            is_flying[i as usize] = true;
+        }
+        for (i, (a, b)) in f.cloud.points.iter().zip(&out.points).enumerate() {
+            if !a.x.is_finite() {
+                continue;
+            }
+            let kept = b.x.is_finite() as usize;
+            if is_flying[i] {
+                flying += 1;
+                flying_kept += kept;
+            } else {
+                surface += 1;
+                surface_kept += kept;
+            }
+        }
+    }
+    let pct = |k: usize, n: usize| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            100.0 * k as f64 / n as f64
+        }
+    };
+    Row {
+        values: vec![
+            flying as f64,
+            pct(flying - flying_kept, flying),
+            pct(surface_kept, surface),
+        ],
+        note: String::new(),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Tables
+// ---------------------------------------------------------------------------------------
+
+/// Which way a column gets worse, for the "worst" row.
+#[derive(Copy, Clone, Debug, PartialEq)]
+enum Worse {
+    High,
+    Low,
+    /// Farther from this value (either side).
+    FarFrom(f64),
+}
+
+struct Col {
+    name: &'static str,
+    worse: Worse,
+    decimals: usize,
+}
+
+impl Col {
+    const fn new(name: &'static str, worse: Worse, decimals: usize) -> Self {
+        Col {
+            name,
+            worse,
+            decimals,
+        }
+    }
+}
+
+/// Median of the values (NaN sorts last, so one NaN among many does not hide the rest).
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
+/// The worst value by `worse`; NaN (no figure) counts as worst of all.
+fn worst(v: &[f64], worse: Worse) -> f64 {
+    let badness = |x: f64| match worse {
+        Worse::High => x,
+        Worse::Low => -x,
+        Worse::FarFrom(c) => (x - c).abs(),
+    };
+    v.iter()
+        .copied()
+        .max_by(|a, b| match (a.is_nan(), b.is_nan()) {
+            (true, _) => std::cmp::Ordering::Greater,
+            (_, true) => std::cmp::Ordering::Less,
+            _ => badness(*a).total_cmp(&badness(*b)),
+        })
+        .unwrap_or(f64::NAN)
+}
+
+fn cell(x: f64, decimals: usize) -> String {
+    if x.is_nan() {
+        "-".to_string()
+    } else if x.is_infinite() {
+        "never".to_string()
+    } else {
+        format!("{x:.decimals$}")
+    }
+}
+
+/// One case's table: a row per seed (with its note), then median and worst.
+fn table(title: &str, cols: &[Col], rows: &[(u64, Option<&Row>)]) -> String {
+    let widths: Vec<usize> = cols.iter().map(|c| c.name.len().max(6)).collect();
+    let mut s = format!("\n== {title}\n{:>6}", "seed");
+    for (c, w) in cols.iter().zip(&widths) {
+        let _ = write!(s, "  {:>w$}", c.name);
+    }
+    s.push('\n');
+    let line = |s: &mut String, label: &str, values: &[f64], note: &str| {
+        let _ = write!(s, "{label:>6}");
+        for ((c, w), x) in cols.iter().zip(&widths).zip(values) {
+            let _ = write!(s, "  {:>w$}", cell(*x, c.decimals));
+        }
+        if !note.is_empty() {
+            let _ = write!(s, "  {note}");
+        }
+        s.push('\n');
+    };
+    let mut done = Vec::new();
+    for (seed, row) in rows {
+        match row {
+            Some(r) => {
+                line(&mut s, &seed.to_string(), &r.values, &r.note);
+                done.push(*r);
+            }
+            None => {
+                let _ = writeln!(s, "{seed:>6}  FAILED (see below)");
+            }
+        }
+    }
+    let column = |i: usize| done.iter().map(|r| r.values[i]).collect::<Vec<_>>();
+    let med: Vec<f64> = (0..cols.len()).map(|i| median(&column(i))).collect();
+    let bad: Vec<f64> = cols
+        .iter()
+        .enumerate()
+        .map(|(i, c)| worst(&column(i), c.worse))
+        .collect();
+    line(&mut s, "median", &med, "");
+    line(&mut s, "worst", &bad, "");
+    s
+}
+
+struct Case {
+    title: String,
+    cols: &'static [Col],
+    run: Box<dyn Fn(u64) -> Row + Sync>,
+}
+
+fn cases() -> Vec<Case> {
+    let mut v = Vec::new();
+    // Every trajectory kind; Figure8 and Aggressive at the CI lengths, the others as Figure8.
+    for (kind, secs) in [
+        (TrajectoryKind::Thesis, 4.0),
+        (TrajectoryKind::Hover, 4.0),
+        (TrajectoryKind::Figure8, 4.0),
+        (TrajectoryKind::Aggressive, 3.0),
+    ] {
+        v.push(Case {
+            title: format!(
+                "Flight {kind:?}, {secs} s, tilted map: ESKF ATE / rotation RMSE, LOST frames, \
+                 frame counts, mean position NEES (from 1 s; band pos in [-1, 1] = inside the \
+                 95 % chi-square band), thesis mode's ATE (cm) / rotation (deg) on the same flight"
+            ),
+            cols: FLIGHT_COLS,
+            run: Box::new(move |seed| flight(kind, secs, seed)),
+        });
+    }
+    let fixed = |title: &str, cols: &'static [Col], run: fn(u64) -> Row| Case {
+        title: title.to_string(),
+        cols,
+        run: Box::new(run),
+    };
+    v.push(fixed(
+        "Delayed fixes, Figure8 3 s: ATE (cm, from 0.5 s) at 0 / 100 / 300 ms latency, ratio to \
+         0 ms; 'naive' = the late fix applied as if current",
+        DELAY_COLS,
+        delayed_fixes,
+    ));
+    v.push(fixed(
+        "Kidnap at 1.5 s, Figure8 3.2 s: jump size, seconds from the jump to LOST and to \
+         TRACKING again, ATE from 0.5 s after re-acquisition",
+        KIDNAP_COLS,
+        kidnap,
+    ));
+    v.push(fixed(
+        "Wrong origin 30 cm / 20 deg, Figure8 2 s: seconds until the error stays under 2 cm / \
+         1 deg, ATE / rotation RMSE after 1 s, final error, share of time LOST, fixes accepted \
+         (of 61)",
+        ORIGIN_COLS,
+        wrong_origin,
+    ));
+    v.push(fixed(
+        "Corridor hover 2 s (level map): partial fixes, share of time (after 0.5 s) per state, \
+         the weak direction's translation share, error along it",
+        CORRIDOR_COLS,
+        corridor,
+    ));
+    v.push(fixed(
+        "Other rig (extrinsic off by ~7 cm / ~5 deg, 20 ms camera offset), Figure8 2.5 s: ATE \
+         (cm, from 0.5 s) of the default rig, the other configured right, and configured as \
+         the default",
+        RIG_COLS,
+        other_rig,
+    ));
+    v.push(fixed(
+        "Flying pixels, default [frame] edge filter, Figure8 1 s at 320x240",
+        FLYING_COLS,
+        flying_pixels,
+    ));
+    v
+}
+
+fn env_count(name: &str, default: usize) -> usize {
+    match std::env::var(name) {
+        Err(_) => default,
+        Ok(s) => match s.trim().parse::<usize>() {
+            Ok(n) if n > 0 => n,
+            _ => panic!("{name}={s:?}: expected a positive integer"),
+        },
+    }
+}
+
+/// `MAPLOC_MATRIX_CASES=2,7`: only those cases (numbered as printed); default all.
+fn selected_cases(n: usize) -> Vec<usize> {
+    let Ok(s) = std::env::var("MAPLOC_MATRIX_CASES") else {
+        return (0..n).collect();
+    };
+    s.split(',')
+        .map(|c| match c.trim().parse::<usize>() {
+            Ok(k) if (1..=n).contains(&k) => k - 1,
+            _ => panic!("MAPLOC_MATRIX_CASES={s:?}: {c:?} is not a case number in 1..={n}"),
+        })
+        .collect()
+}
+
+fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<String>()
+        .cloned()
+        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "(non-string panic)".to_string())
+}
+
+#[test]
+#[ignore = "the full matrix: minutes in release; run with --ignored --nocapture"]
+fn full_matrix() {
+    let seeds = env_count("MAPLOC_MATRIX_SEEDS", 5) as u64;
+    let threads = env_count(
+        "MAPLOC_MATRIX_THREADS",
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+    );
+    let cases = cases();
+    let selected = selected_cases(cases.len());
+    let jobs: Vec<(usize, u64)> = selected
+        .iter()
+        .flat_map(|&c| (1..=seeds).map(move |s| (c, s)))
+        .collect();
+    let results: Mutex<Vec<Option<Result<Row, String>>>> =
+        Mutex::new((0..jobs.len()).map(|_| None).collect());
+    let next = AtomicUsize::new(0);
+    let start = Instant::now();
+    eprintln!(
+        "full matrix: {} cases x {seeds} seeds on {threads} threads",
+        selected.len()
+    );
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| loop {
+                let j = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(c, seed)) = jobs.get(j) else { break };
+                let t0 = Instant::now();
+                let out = catch_unwind(AssertUnwindSafe(|| (cases[c].run)(seed)))
+                    .map_err(|p| panic_text(p.as_ref()));
+                eprintln!(
+                    "  [{}/{}] case {} seed {seed}: {} in {:.1} s",
+                    j + 1,
+                    jobs.len(),
+                    c + 1,
+                    if out.is_ok() { "done" } else { "FAILED" },
+                    t0.elapsed().as_secs_f64()
+                );
+                results.lock().expect("no worker panics holding the lock")[j] = Some(out);
+            });
+        }
+    });
+    let results = results.into_inner().expect("workers joined");
+    let mut report = String::new();
+    let mut failures = Vec::new();
+    for &c in &selected {
+        let case = &cases[c];
+        let rows: Vec<(u64, Option<&Row>)> = jobs
+            .iter()
+            .zip(&results)
+            .filter(|((jc, _), _)| *jc == c)
+            .map(|((_, seed), r)| match r {
+                Some(Ok(row)) => {
+                    assert_eq!(row.values.len(), case.cols.len(), "{}", case.title);
+                    (*seed, Some(row))
+                }
+                Some(Err(e)) => {
+                    failures.push(format!("case {} ({}) seed {seed}: {e}", c + 1, case.title));
+                    (*seed, None)
+                }
+                None => unreachable!("every job ran"),
+            })
+            .collect();
+        report.push_str(&table(
+            &format!("{}. {}", c + 1, case.title),
+            case.cols,
+            &rows,
+        ));
+    }
+    println!("{report}");
+    println!(
+        "full matrix: {} runs in {:.1} s wall on {threads} threads",
+        jobs.len(),
+        start.elapsed().as_secs_f64()
+    );
+    assert!(
+        failures.is_empty(),
+        "{} run(s) failed:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn summary_rows_of_known_values() {
+    let v = [3.0, 1.0, f64::INFINITY, 2.0];
+    assert_eq!(median(&v), 2.5);
+    assert_eq!(median(&[4.0, 1.0, 2.0]), 2.0);
+    assert_eq!(worst(&v, Worse::High), f64::INFINITY);
+    assert_eq!(worst(&v, Worse::Low), 1.0);
+    assert_eq!(worst(&[2.5, 3.2, 4.0, 1.0], Worse::FarFrom(3.0)), 1.0);
+    assert!(worst(&[1.0, f64::NAN], Worse::Low).is_nan());
+    assert_eq!(cell(f64::INFINITY, 2), "never");
+    assert_eq!(cell(f64::NAN, 2), "-");
+    assert_eq!(cell(1.2345, 2), "1.23");
+}
+
+#[test]
+fn summary_table_has_a_row_per_seed_then_median_and_worst() {
+    const COLS: &[Col] = &[
+        Col::new("ATE cm", Worse::High, 1),
+        Col::new("kept %", Worse::Low, 0),
+    ];
+    let a = Row {
+        values: vec![1.0, 99.0],
+        note: "x".into(),
+    };
+    let b = Row {
+        values: vec![3.0, 91.0],
+        note: String::new(),
+    };
+    let t = table("t", COLS, &[(1, Some(&a)), (2, None), (3, Some(&b))]);
+    let lines: Vec<&str> = t.lines().collect();
+    assert_eq!(lines[1], "== t");
+    assert_eq!(lines[2], "  seed  ATE cm  kept %");
+    assert_eq!(lines[3], "     1     1.0      99  x");
+    assert_eq!(lines[4], "     2  FAILED (see below)");
+    assert_eq!(lines[5], "     3     3.0      91");
+    assert_eq!(lines[6], "median     2.0      95");
+    assert_eq!(lines[7], " worst     3.0      91");
+}
