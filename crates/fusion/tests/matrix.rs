@@ -205,8 +205,11 @@ struct Row {
 
 const FLIGHT_COLS: &[Col] = &[
     Col::new("path m", Worse::Low, 2),
+    Col::new("1st fix s", Worse::High, 3),
     Col::new("ATE cm", Worse::High, 2),
     Col::new("rot deg", Worse::High, 3),
+    Col::new("ATE>0.5s", Worse::High, 2),
+    Col::new("rot>0.5s", Worse::High, 3),
     Col::new("LOST fr", Worse::High, 0),
     Col::new("frames", Worse::Low, 0),
     Col::new("processed", Worse::Low, 0),
@@ -218,7 +221,13 @@ const FLIGHT_COLS: &[Col] = &[
     Col::new("band pos", Worse::FarFrom(0.0), 2),
     Col::new("thesis ATE", Worse::High, 2),
     Col::new("thesis rot", Worse::High, 3),
+    Col::new("thesis>0.5s", Worse::High, 2),
 ];
+
+/// Start of the steady-state figures, seconds. The whole-flight ATE and rotation RMSE (what
+/// sim_e2e.rs asserts on) include the samples before the first accepted fix ("1st fix s") at
+/// the perturbed origin's 5 cm / 3 deg: 33 ms of that in 4 s is ~0.45 cm / ~0.27 deg alone.
+const STEADY_S: f64 = 0.5;
 
 /// A flight of `secs` seconds: the ESKF and thesis mode on the same simulated sequence.
 fn flight(kind: TrajectoryKind, secs: f64, seed: u64) -> Row {
@@ -228,6 +237,7 @@ fn flight(kind: TrajectoryKind, secs: f64, seed: u64) -> Row {
     let p = eskf(&cfg);
     let r = run(&sim, &p, 0.0, &what);
     let (ate, rot) = errors(&r, &sim, 0.0);
+    let (ate_s, rot_s) = errors(&r, &sim, STEADY_S);
     let (nees, n_eff) = mean_nees(&r, &sim, 1.0);
     // 95 % band of the mean of n_eff independent chi2(3) draws: 3 +- 1.96 sqrt(6 / n_eff).
     let half = 1.96 * (6.0 / n_eff).sqrt();
@@ -237,6 +247,7 @@ fn flight(kind: TrajectoryKind, secs: f64, seed: u64) -> Row {
     };
     let t = run(&sim, &thesis_p, 0.0, &format!("{what} (thesis mode)"));
     let (t_ate, t_rot) = errors(&t, &sim, 0.0);
+    let t_ate_s = errors(&t, &sim, STEADY_S).0;
     let mut note = rejections(&r);
     if r.lost_samples() > 0 {
         let _ = write!(note, " LOST {:.2} s", r.seconds_lost);
@@ -254,8 +265,14 @@ fn flight(kind: TrajectoryKind, secs: f64, seed: u64) -> Row {
     Row {
         values: vec![
             path_length(&sim),
+            r.frames
+                .iter()
+                .find(|f| !f.verdict.starts_with("rejected"))
+                .map_or(f64::INFINITY, |f| f.t_applied_s),
             ate * 100.0,
             rot,
+            ate_s * 100.0,
+            rot_s,
             lost_frames(&r.frames) as f64,
             r.frames_total as f64,
             r.frames.len() as f64,
@@ -267,6 +284,7 @@ fn flight(kind: TrajectoryKind, secs: f64, seed: u64) -> Row {
             (nees - 3.0) / half,
             t_ate * 100.0,
             t_rot,
+            t_ate_s * 100.0,
         ],
         note: note.trim().to_string(),
     }
@@ -730,9 +748,11 @@ fn cases() -> Vec<Case> {
     ] {
         v.push(Case {
             title: format!(
-                "Flight {kind:?}, {secs} s, tilted map: ESKF ATE / rotation RMSE, LOST frames, \
-                 frame counts, mean position NEES (from 1 s; band pos in [-1, 1] = inside the \
-                 95 % chi-square band), thesis mode's ATE (cm) / rotation (deg) on the same flight"
+                "Flight {kind:?}, {secs} s, tilted map: true path length, time of the first \
+                 accepted fix, ESKF ATE (cm) / rotation RMSE (deg) over the whole flight and \
+                 from 0.5 s on, LOST frames, frame counts, mean position NEES (from 1 s; band \
+                 pos in [-1, 1] = inside the 95 % chi-square band), thesis mode's ATE (cm) / \
+                 rotation (deg) on the same flight, and its ATE from 0.5 s"
             ),
             cols: FLIGHT_COLS,
             run: Box::new(move |seed| flight(kind, secs, seed)),
