@@ -12,6 +12,7 @@ use crate::grid::{GridParams, NearestGrid};
 use crate::normals::{pca_normal, NormalQuality};
 
 mod cell_knn;
+mod facing;
 use cell_knn::CellKnn;
 
 /// How the map is indexed.
@@ -60,6 +61,9 @@ pub struct MapIndex {
     pub(crate) points: Vec<[f32; 3]>,
     pub(crate) normals: Vec<[f32; 3]>,
     pub(crate) normal_ok: Vec<bool>,
+    /// Normals turned towards free space (thin structures' faces, see [`facing`]): a frame
+    /// point may only match such a map point from its front.
+    pub(crate) oriented: Vec<bool>,
     pub(crate) tree: ImmutableKdTree<f32, 3>,
     pub(crate) grid: Option<NearestGrid>,
     /// Up to [`GRAPH_K`] nearest other map points of each point (padded with the point
@@ -143,11 +147,20 @@ impl MapIndex {
                 }
             }
             graph[i] = links;
-            let (n, q) = pca_normal(
+            let (mut n, mut q) = pca_normal(
                 &neigh,
                 params.min_normal_neighbours,
                 params.max_surface_variation,
             );
+            if q == NormalQuality::NotPlanar {
+                (n, q) = refit_on_one_face(
+                    &points[i],
+                    &n,
+                    &mut neigh,
+                    params.min_normal_neighbours,
+                    params.max_surface_variation,
+                );
+            }
             match q {
                 NormalQuality::Good => stats.good += 1,
                 NormalQuality::TooFewNeighbours => stats.too_few_neighbours += 1,
@@ -163,16 +176,19 @@ impl MapIndex {
         let grid = params
             .grid
             .and_then(|g| NearestGrid::build(&points, |_| true, &g));
-        Ok(MapIndex {
+        let mut index = MapIndex {
             dropped_non_finite: map.len() - points.len(),
             points,
             normals,
             normal_ok,
+            oriented: Vec::new(),
             tree,
             grid,
             graph,
             stats,
-        })
+        };
+        index.oriented = facing::orient_thin_faces(&mut index);
+        Ok(index)
     }
 
     /// Finite map points indexed.
@@ -188,9 +204,35 @@ impl MapIndex {
         self.points[i]
     }
 
-    /// Unit normal of map point `i` (sign arbitrary) and whether it is usable.
+    /// Unit normal of map point `i` and whether it is usable. Its sign is arbitrary unless
+    /// [`MapIndex::is_oriented`], then it points to the free side.
     pub fn normal(&self, i: usize) -> ([f32; 3], bool) {
         (self.normals[i], self.normal_ok[i])
+    }
+
+    /// Whether the normal of map point `i` points to its free side (a face of a thin
+    /// structure whose other face is also in the map).
+    pub fn is_oriented(&self, i: usize) -> bool {
+        self.oriented[i]
+    }
+
+    /// Map points whose normal is oriented to their free side.
+    pub fn oriented_count(&self) -> usize {
+        self.oriented.iter().filter(|&&o| o).count()
+    }
+
+    /// Can a sensor at `sensor` (MAP) see map point `i`? False only for an oriented face
+    /// turned away from it.
+    #[inline]
+    pub fn faces(&self, i: usize, sensor: &[f64; 3]) -> bool {
+        if !self.oriented[i] {
+            return true;
+        }
+        let (p, n) = (self.points[i], self.normals[i]);
+        (0..3)
+            .map(|a| n[a] as f64 * (sensor[a] - p[a] as f64))
+            .sum::<f64>()
+            > 0.0
     }
 
     pub fn normal_stats(&self) -> NormalStats {
@@ -237,6 +279,29 @@ impl MapIndex {
     pub fn nearest_exact(&self, q: &[f32; 3]) -> (usize, f32) {
         let nn = self.tree.nearest_one::<SquaredEuclidean>(q);
         (nn.item as usize, nn.distance)
+    }
+}
+
+/// A thin structure sampled about as densely as it is thick (a 2 cm shelf board, a 4 cm table
+/// top) puts points of its other face among the nearest neighbours, and the plane fit fails
+/// although the first fit's normal is about right. Refits on the neighbours that lie on this
+/// point's face (offset along that normal at most 0.3 of their distance); a corner or an edge
+/// has too few such neighbours and stays not planar.
+fn refit_on_one_face(
+    p: &[f32; 3],
+    n: &[f32; 3],
+    neigh: &mut Vec<[f32; 3]>,
+    min_neighbours: usize,
+    max_variation: f64,
+) -> ([f32; 3], NormalQuality) {
+    neigh.retain(|q| {
+        let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+        let along = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+        along.abs() <= 0.3 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    });
+    match pca_normal(neigh, min_neighbours, max_variation) {
+        (n, NormalQuality::Good) => (n, NormalQuality::Good),
+        (n, _) => (n, NormalQuality::NotPlanar),
     }
 }
 
@@ -295,7 +360,17 @@ mod tests {
                     nl += 1;
                 }
             }
-            let (n, quality) = pca_normal(&neigh, p.min_normal_neighbours, p.max_surface_variation);
+            let (mut n, mut quality) =
+                pca_normal(&neigh, p.min_normal_neighbours, p.max_surface_variation);
+            if quality == NormalQuality::NotPlanar {
+                (n, quality) = refit_on_one_face(
+                    q,
+                    &n,
+                    &mut neigh,
+                    p.min_normal_neighbours,
+                    p.max_surface_variation,
+                );
+            }
             normals.push(n);
             ok.push(quality == NormalQuality::Good);
             graph.push(links);
