@@ -107,6 +107,8 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 .map(|p| t * p),
         );
         self.source.set_unorganized();
+        // The camera in IMU axes: registration culls map faces turned away from it.
+        self.source.viewpoint = t * self.filtered.viewpoint;
         raw
     }
 

@@ -30,6 +30,13 @@
 //! along the surface: on the simulator's furnished room that biased the optimum by 5-10 mm.) The source is
 //! subsampled to `max_source_points` evenly strided points per iteration. Convergence is
 //! declared only at the final gate.
+//!
+//! Visibility: the source's viewpoint is its sensor; a map point whose normal is oriented
+//! ([`MapIndex::is_oriented`]: a face of a thin structure) and turned away from the sensor is
+//! never a correspondence, in the iterations or the diagnostics. Without this a frame a
+//! board's thickness off matches the hidden face as well as the visible one. In the sampled
+//! (coarse) iterations a pair also needs the source normal and the map normal within
+//! `max_normal_angle_deg`.
 
 use maploc_geom::cloud::is_finite;
 use maploc_geom::pose::{self, pose_distance};
@@ -41,6 +48,7 @@ use crate::error::RegisterError;
 use crate::map_index::MapIndex;
 use crate::params::{IcpParams, Method, Search};
 use crate::result::{RegistrationResult, StopReason};
+use crate::source_normals::SourceNormals;
 use crate::svd::CorrelationSums;
 
 /// Reusable ICP state: parameters (validated once) and the source sample buffer.
@@ -50,6 +58,8 @@ pub struct Icp {
     /// Map point matched by each finite source point in the previous full-resolution
     /// iteration ([`NO_LINK`] = none): the next one starts its graph descent there.
     links: Vec<u32>,
+    /// Normals of the sample for normal-compatible coarse correspondences.
+    source_normals: SourceNormals,
 }
 
 /// No correspondence in [`Icp::links`].
@@ -78,6 +88,11 @@ impl Rt {
     fn apply(&self, p: &[f32; 3]) -> Vector3<f64> {
         self.r * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + self.t
     }
+}
+
+/// The sensor's origin in the source's axes (the cloud's viewpoint, e.g. `t_imu_cam`).
+fn sensor_of(source: &PointCloud) -> [f32; 3] {
+    source.viewpoint.translation.vector.into()
 }
 
 #[inline]
@@ -116,6 +131,14 @@ impl Icp {
                 } else {
                     0
                 },
+            ),
+            source_normals: SourceNormals::with_capacity(
+                if params.method == Method::PointToPlane {
+                    LINKS_RESERVED
+                } else {
+                    0
+                },
+                params.max_source_points,
             ),
         })
     }
@@ -160,6 +183,20 @@ impl Icp {
             return Err(RegisterError::EmptySource {
                 total: source.len(),
             });
+        }
+        self.source_normals.normals.clear();
+        if self.params.method == Method::PointToPlane && self.params.max_normal_angle_deg.is_some()
+        {
+            self.source_normals.compute(
+                source
+                    .points
+                    .iter()
+                    .filter(|p| is_finite(p))
+                    .map(|p| p.coords.as_ref()),
+                &self.sample,
+                &sensor_of(source),
+                self.params.source_normal_radius_m as f32,
+            );
         }
         let (transform, iterations, stop) = match self.params.method {
             Method::PointToPoint => self.run_point_to_point(map, &initial)?,
@@ -283,15 +320,29 @@ impl Icp {
         let mut warm_links = false;
         let mut small_step = false;
         let shrink = p.schedule.map_or(1.0, |s| s.shrink);
+        let settle_ratio = p.schedule.map_or(f64::INFINITY, |s| s.settle_ratio);
         let mut gate = p.schedule.map_or(final_gate, |s| s.start_m.max(final_gate));
         let rot_threshold = p.rotation_cosine_threshold();
         let mut t = *initial;
         let mut prev: Option<(f64, f64)> = None; // (gate, mse) of the previous iteration
+        let sensor = sensor_of(source);
+        // Unused without source normals (the pairs then carry `None`).
+        let min_normal_cos = p
+            .max_normal_angle_deg
+            .map_or(-1.0, |a| a.to_radians().cos());
         for it in 1..=p.max_iterations {
             let at_final = gate <= final_gate;
             let point_to_point = p.point_to_point_above_m.is_some_and(|d| gate > d);
             let scale = (p.kernel_scale_ratio * gate).max(p.kernel_min_scale_m);
-            let mut acc = Normal::new(Rt::of(&t), gate, scale, p.kernel, p.range_weight_m);
+            let mut acc = Normal::new(
+                Rt::of(&t),
+                &sensor,
+                min_normal_cos,
+                gate,
+                scale,
+                p.kernel,
+                p.range_weight_m,
+            );
             if at_final && p.full_resolution_at_final_gate {
                 // Once the steps are small, consecutive poses differ by millimetres: with the
                 // grid, each point's graph descent starts from its previous map point (a step
@@ -325,8 +376,9 @@ impl Icp {
                     acc.add_point(map, p.search, s);
                 }
             } else {
-                for s in &self.sample {
-                    acc.add_plane(map, p.search, s);
+                let normals = &self.source_normals.normals;
+                for (k, s) in self.sample.iter().enumerate() {
+                    acc.add_plane(map, p.search, s, normals.get(k).copied().flatten());
                 }
             }
             if acc.count < p.min_correspondences {
@@ -364,7 +416,11 @@ impl Icp {
                 }
             }
             prev = Some((gate, mse));
-            gate = (gate * shrink).max(final_gate);
+            let moved = Vector3::new(delta[3], delta[4], delta[5]).norm()
+                + SETTLE_LEVER_M * Vector3::new(delta[0], delta[1], delta[2]).norm();
+            if moved <= settle_ratio * gate {
+                gate = (gate * shrink).max(final_gate);
+            }
         }
         (t, p.max_iterations, StopReason::MaxIterations)
     }
@@ -383,6 +439,7 @@ impl Icp {
         let gate = p.final_gate();
         let gate2 = gate * gate;
         let rt = Rt::of(&transform);
+        let sensor: [f64; 3] = rt.apply(&sensor_of(source)).into();
         let mut h = Matrix6::<f64>::zeros();
         let mut correspondences = 0usize;
         let mut d2_sum = 0.0;
@@ -396,7 +453,7 @@ impl Icp {
             };
             let diff = q - v3(&map.points[j]);
             let d2 = diff.norm_squared();
-            if d2 > gate2 {
+            if d2 > gate2 || !map.faces(j, &sensor) {
                 continue;
             }
             correspondences += 1;
@@ -453,6 +510,9 @@ impl Icp {
 /// Gauss-Newton normal equations of one iteration, robustly weighted.
 struct Normal {
     rt: Rt,
+    /// The sensor's position in MAP under `rt`: back-facing map points are not matched.
+    sensor: [f64; 3],
+    min_normal_cos: f64,
     gate2: f64,
     scale: f64,
     kernel: crate::params::RobustKernel,
@@ -466,6 +526,8 @@ struct Normal {
 impl Normal {
     fn new(
         rt: Rt,
+        sensor_in_source: &[f32; 3],
+        min_normal_cos: f64,
         gate: f64,
         scale: f64,
         kernel: crate::params::RobustKernel,
@@ -473,6 +535,8 @@ impl Normal {
     ) -> Self {
         Normal {
             rt,
+            sensor: rt.apply(sensor_in_source).into(),
+            min_normal_cos,
             range_weight_m,
             gate2: gate * gate,
             scale,
@@ -512,9 +576,23 @@ impl Normal {
 
     /// One point-to-plane residual `n . (T s - m)` against a map point with a good normal.
     #[inline]
-    fn add_plane(&mut self, map: &MapIndex, search: Search, s: &[f32; 3]) {
+    fn add_plane(
+        &mut self,
+        map: &MapIndex,
+        search: Search,
+        s: &[f32; 3],
+        normal: Option<[f32; 3]>,
+    ) {
         let q = self.rt.apply(s);
         if let Some(j) = lookup(map, search, &f32s(&q)) {
+            if let Some(ns) = normal {
+                let m = v3(&map.normals[j]);
+                let c = (self.rt.r * v3(&ns)).dot(&m);
+                let c = if map.oriented[j] { c } else { c.abs() };
+                if c < self.min_normal_cos {
+                    return;
+                }
+            }
             self.add_plane_at(map, s, &q, j);
         }
     }
@@ -522,7 +600,7 @@ impl Normal {
     /// [`Normal::add_plane`] with the moved point `q = T s` and its map point `j` given.
     #[inline]
     fn add_plane_at(&mut self, map: &MapIndex, s: &[f32; 3], q: &Vector3<f64>, j: usize) {
-        if !map.normal_ok[j] {
+        if !map.normal_ok[j] || !map.faces(j, &self.sensor) {
             return;
         }
         let diff = q - v3(&map.points[j]);
@@ -592,6 +670,10 @@ fn descend(map: &MapIndex, mut j: u32, q: &[f32; 3]) -> u32 {
 /// correspondence search from its previous map point: 0.1 deg moves a point at 3 m by 5 mm.
 const WARM_MAX_ROTATION: f64 = 0.1 * std::f64::consts::PI / 180.0;
 const WARM_MAX_TRANSLATION: f64 = 0.005;
+
+/// Lever arm that turns an update's rotation into a distance for the gate schedule, m: the
+/// far half of a depth frame's range.
+const SETTLE_LEVER_M: f64 = 3.0;
 
 /// Largest rotation of one Gauss-Newton step, rad.
 const MAX_STEP_ROTATION: f64 = 0.2;

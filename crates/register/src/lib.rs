@@ -30,14 +30,21 @@
 //! - **Weights**: residuals are down-weighted as `1 / (1 + (range / 2.5 m)^4)`, the variance
 //!   growth of structured-light depth noise.
 //!
+//! - **Visibility and normals**: map faces of thin structures (boards, table tops, panels whose
+//!   other face is also mapped) get normals oriented to their free side, and a frame point never
+//!   matches a face turned away from the sensor (the cloud's viewpoint); in the coarse
+//!   iterations a pair also needs compatible normals (30 deg; source normals from a hash grid of
+//!   the frame); the gate shrinks only once an update has settled.
+//!
 //! # Known limits
 //! Local registration: on the simulator's furnished room (shelves of 2 cm boards 0.42 m apart,
-//! little floor in view) about 78 % of noisy frames reach 5 mm / 0.2 deg from up to 10 cm / 5 deg
-//! and 65 % from 20 cm / 10 deg (tests/sim_property.rs; the issue asks for 95 %). The misses
-//! are neighbouring minima about 4 cm along the vertical and 1-2 cm across thin side panels;
-//! the wrong minima farther than 5 cm that settle are reported as [`StopReason::PoorFit`] by
-//! the inlier-ratio verdict (`IcpParams::min_inlier_ratio`), none as converged. Gate the
-//! results (inlier ratio, degeneracy, consistency with the prediction) before using them.
+//! little floor in view), edge-filtered noisy VGA frames reach 5 mm / 0.2 deg in 94 % of cases
+//! from up to 10 cm / 5 deg and 82 % from up to 20 cm / 10 deg (tests/sim_property.rs; the
+//! issue asks for 95 %). The misses are a board spacing off after large rotation errors,
+//! ~1.3 cm slips near thin panels, and noisy frames whose optimum is ~9 mm off; the wrong
+//! minima that settle are reported as [`StopReason::PoorFit`] by the inlier-ratio verdict
+//! (`IcpParams::min_inlier_ratio`), none as converged. Gate the results (inlier ratio,
+//! degeneracy, consistency with the prediction) before using them.
 
 // Negated comparisons such as `!(x > 0.0)` are deliberate throughout: they also reject NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -51,6 +58,7 @@ pub mod map_index;
 pub mod normals;
 pub mod params;
 pub mod result;
+mod source_normals;
 pub mod svd;
 
 pub use error::RegisterError;

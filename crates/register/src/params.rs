@@ -49,14 +49,37 @@ pub enum RobustKernel {
     Tukey,
 }
 
-/// Coarse-to-fine correspondence gate: the first iteration accepts pairs up to `start_m`,
-/// each later iteration multiplies the gate by `shrink` until it reaches
-/// [`IcpParams::max_correspondence_distance`]. Convergence is only declared at the final gate.
+/// Coarse-to-fine correspondence gate: the first iteration accepts pairs up to `start_m`;
+/// once an update has settled (moved less than `settle_ratio` times the gate), the gate is
+/// multiplied by `shrink`, until it reaches [`IcpParams::max_correspondence_distance`].
+/// Convergence is only declared at the final gate.
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Schedule {
     pub start_m: f64,
     pub shrink: f64,
+    /// An update "moves" its translation plus 3 m times its rotation (a point 3 m away).
+    /// Shrinking before the estimate has settled at a gate drops the correct pairs of a
+    /// still-large error and locks in the wrong ones (on the simulator's room, a shelf
+    /// board's spacing off). `f64::INFINITY` shrinks after every iteration.
+    #[serde(default = "Schedule::default_settle_ratio")]
+    pub settle_ratio: f64,
+}
+
+impl Schedule {
+    fn default_settle_ratio() -> f64 {
+        0.15
+    }
+}
+
+impl Default for Schedule {
+    fn default() -> Self {
+        Schedule {
+            start_m: 1.0,
+            shrink: 0.6,
+            settle_ratio: Schedule::default_settle_ratio(),
+        }
+    }
 }
 
 /// How the covariance is derived from the information `J^T J`.
@@ -126,6 +149,13 @@ pub struct IcpParams {
     /// Point-to-plane iterations at the final gate use every finite source point instead of
     /// the sample (accuracy: the sample's noise would otherwise bias the estimate).
     pub full_resolution_at_final_gate: bool,
+    /// In the coarse (sampled) point-to-plane iterations, a pair counts only if the source
+    /// point's normal (PCA over its source neighbours, turned towards the sensor) and the
+    /// map point's normal differ by at most this angle: through a wide gate the nearest map
+    /// point is often on another surface. `None` = no check (no source normals computed).
+    pub max_normal_angle_deg: Option<f64>,
+    /// Neighbourhood radius of the source normals, m (about twice the frame's voxel leaf).
+    pub source_normal_radius_m: f64,
     pub kernel: RobustKernel,
     /// Point-to-plane weight `1 / (1 + (range / d0)^4)` with `d0` this value (m), the source
     /// origin taken as the sensor: depth noise grows as range^2. `None` = equal weights.
@@ -166,12 +196,12 @@ impl Default for IcpParams {
             mse_absolute_epsilon: 1e-12,
             max_iterations_similar_transforms: 0,
             max_correspondence_distance: Some(0.1),
-            schedule: Some(Schedule {
-                start_m: 1.0,
-                shrink: 0.6,
-            }),
+            schedule: Some(Schedule::default()),
             point_to_point_above_m: None,
             full_resolution_at_final_gate: true,
+            // Rotation errors of up to ~10 deg plus the frame's normal noise at 3 m.
+            max_normal_angle_deg: Some(30.0),
+            source_normal_radius_m: 0.1,
             kernel: RobustKernel::GemanMcClure,
             range_weight_m: Some(2.5),
             kernel_scale_ratio: 0.25,
@@ -182,9 +212,11 @@ impl Default for IcpParams {
                 translation_m: 1.0,
                 rotation_rad: 30f64.to_radians(),
             }),
-            // Measured on the simulator's room: settled true poses keep >= 0.966 of a frame
-            // with its flying pixels inside 0.1 m, the wrong minima that settled 0.94 and less.
-            min_inlier_ratio: 0.95,
+            // Measured on the simulator's room, 240 frames through the default [frame]
+            // chain: settled true poses keep >= 0.993 of the frame inside the final gate; the
+            // wrong minima that settle (shelf boards aliased a spacing off) <= 0.971. Frames
+            // with their flying pixels kept fall to 0.966 at the true pose (reported PoorFit).
+            min_inlier_ratio: 0.98,
             covariance: CovarianceParams::default(),
             degeneracy_condition_max: 1.0e3,
             update_condition_max: 1.0e4,
@@ -211,6 +243,8 @@ impl IcpParams {
             schedule: None,
             point_to_point_above_m: None,
             full_resolution_at_final_gate: false,
+            max_normal_angle_deg: None,
+            source_normal_radius_m: 0.1,
             kernel: RobustKernel::L2,
             range_weight_m: None,
             kernel_scale_ratio: 1.0,
@@ -265,6 +299,13 @@ impl IcpParams {
             if !(s.shrink > 0.0 && s.shrink <= 1.0) {
                 return bad("schedule.shrink", s.shrink, "must be in (0, 1]");
             }
+            if !(s.settle_ratio > 0.0) {
+                return bad(
+                    "schedule.settle_ratio",
+                    s.settle_ratio,
+                    "must be > 0 (infinity = shrink every iteration)",
+                );
+            }
         }
         for (name, v) in [
             ("transformation_epsilon", self.transformation_epsilon),
@@ -314,6 +355,18 @@ impl IcpParams {
                 "min_inlier_ratio",
                 self.min_inlier_ratio,
                 "must be in [0, 1] (0 = no verdict)",
+            );
+        }
+        if let Some(a) = self.max_normal_angle_deg {
+            if !(a > 0.0 && a <= 90.0) {
+                return bad("max_normal_angle_deg", a, "must be in (0, 90] (or unset)");
+            }
+        }
+        if !(self.source_normal_radius_m > 0.0 && self.source_normal_radius_m.is_finite()) {
+            return bad(
+                "source_normal_radius_m",
+                self.source_normal_radius_m,
+                "must be a finite distance > 0",
             );
         }
         if let Some(m) = self.max_correction {

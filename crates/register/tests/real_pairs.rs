@@ -101,6 +101,7 @@ fn lidar_pair_reaches_the_reference_pose() {
         schedule: Some(Schedule {
             start_m: 2.0,
             shrink: 0.7,
+            ..Schedule::default()
         }),
         range_weight_m: None,
         kernel_min_scale_m: 0.05,
@@ -187,6 +188,7 @@ fn thesis_self_registration_of_a_real_tum_frame() {
         schedule: Some(Schedule {
             start_m: 1.0,
             shrink: 0.8,
+            ..Schedule::default()
         }),
         max_iterations: 50,
         ..IcpParams::default()

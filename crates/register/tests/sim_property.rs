@@ -4,6 +4,7 @@
 mod common;
 
 use common::{err, offset, voxelize};
+use maploc_cloud::filters::{EdgeFilter, EdgeFilterParams};
 use maploc_geom::{PointCloud, Pose};
 use maploc_register::*;
 use maploc_sim::render::Renderer;
@@ -32,17 +33,29 @@ fn world() -> &'static World {
     })
 }
 
-/// A VGA frame at the flight's pose at time `t` (s), in IMU axes, voxelized (5 cm), and
-/// the true `t_map_imu`.
-fn frame_at(w: &World, t: f64, noise: bool, seed: u64) -> (PointCloud, Pose) {
-    frame_with_leaf(w, t, noise, seed, 0.05)
+/// Which of the camera's artefacts reach registration.
+#[derive(Copy, Clone, PartialEq)]
+enum Frame {
+    /// Exact depth.
+    NoiseOff,
+    /// The simulated Xtion (noise, quantization, dropouts, flying pixels), through the
+    /// localizer's default `[frame]` edge filter, as the localizer registers it.
+    Filtered,
+    /// The simulated Xtion, flying pixels kept.
+    Raw,
 }
 
-fn frame_with_leaf(w: &World, t: f64, noise: bool, seed: u64, leaf: f32) -> (PointCloud, Pose) {
+/// A VGA frame at the flight's pose at time `t` (s), in IMU axes, voxelized (5 cm), with the
+/// camera as its viewpoint, and the true `t_map_imu`.
+fn frame_at(w: &World, t: f64, kind: Frame, seed: u64) -> (PointCloud, Pose) {
+    frame_with_leaf(w, t, kind, seed, 0.05)
+}
+
+fn frame_with_leaf(w: &World, t: f64, kind: Frame, seed: u64, leaf: f32) -> (PointCloud, Pose) {
     let mut cam = w.sim.config.camera.clone();
     cam.width = 640;
     cam.height = 480;
-    if !noise {
+    if kind == Frame::NoiseOff {
         cam.noise = DepthNoise::off();
     }
     let t_world_imu = w.sim.trajectory.pose(t);
@@ -59,19 +72,25 @@ fn frame_with_leaf(w: &World, t: f64, noise: bool, seed: u64, leaf: f32) -> (Poi
         &mut cloud,
         &mut flying,
     );
+    if kind == Frame::Filtered {
+        let mut filtered = PointCloud::new();
+        EdgeFilter::new(EdgeFilterParams::default()).apply(&cloud, &mut filtered);
+        cloud = filtered;
+    }
     let finite: Vec<_> = cloud
         .points
         .iter()
         .filter(|p| maploc_geom::cloud::is_finite(p))
         .map(|p| t_imu_cam.cast::<f32>() * p)
         .collect();
-    let frame = voxelize(&PointCloud::from_points(finite), leaf);
+    let mut frame = voxelize(&PointCloud::from_points(finite), leaf);
+    frame.viewpoint = t_imu_cam.cast::<f32>();
     (frame, w.sim.t_map_world * t_world_imu)
 }
 
 /// Registers `cases` frames at random flight times from random initial errors up to
 /// `max_t` m / `max_r` deg; returns (within 5 mm / 0.2 deg, converged more than 5 cm off, misses).
-fn recovery_rate(cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<String>) {
+fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<String>) {
     let w = world();
     let icp = std::cell::RefCell::new(Icp::new(IcpParams::default()).unwrap());
     let stats = std::cell::RefCell::new((0usize, 0usize, Vec::new()));
@@ -86,7 +105,7 @@ fn recovery_rate(cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<Strin
     );
     runner
         .run(&(0.0..w.sim.config.duration_s, any::<u64>(), 0.0..max_t, 0.0..max_r), |(t, seed, trans, rot)| {
-            let (frame, truth) = frame_at(w, t, true, seed);
+            let (frame, truth) = frame_at(w, t, kind, seed);
             let r = icp.borrow_mut().align(&w.map, &frame, &(truth * offset(seed, trans, rot))).unwrap();
             let (et, er) = err(&r.transform, &truth);
             prop_assert!(r.transform.to_homogeneous().iter().all(|x| x.is_finite()));
@@ -99,9 +118,10 @@ fn recovery_rate(cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<Strin
                 }
                 let e = maploc_geom::pose::right_difference(&truth, &r.transform);
                 s.2.push(format!(
-                    "t {t:.2} start {trans:.3} m {rot:.1} deg -> {:.1} mm {er:.3} deg {:?}, error in IMU axes [rot; trans] {:.3?}",
+                    "t {t:.2} start {trans:.3} m {rot:.1} deg -> {:.1} mm {er:.3} deg {:?}, inl {:.3} rmse {:.4} fit {:.5} error in IMU axes [rot; trans] {:.3?}",
                     et * 1e3,
                     r.stop,
+                    r.inlier_ratio, r.inlier_rmse, r.fitness,
                     e.as_slice()
                 ));
             }
@@ -111,28 +131,42 @@ fn recovery_rate(cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<Strin
     stats.into_inner()
 }
 
-/// The issue's property on the simulator's furnished room: 40 independent noisy VGA frames
-/// (flying pixels kept, voxel 5 cm) from random initial errors in each range.
+/// The issue's property on the simulator's furnished room: independent noisy VGA frames
+/// (voxel 5 cm) from random initial errors in each range, as the localizer registers them
+/// (through the default `[frame]` edge filter, 100 cases per range) and with the flying pixels
+/// kept (40 per range).
 ///
-/// Zero false convergences is asserted as the issue asks: the wrong minima that settle
-/// (a shelf board 0.42 m off, 0.14-0.2 m lateral slips) are caught by the inlier-ratio
-/// verdict and reported as [`StopReason::PoorFit`]. The recovery rate is NOT yet the issue's
-/// 95 %: with the graph-refined correspondences it is 31/40 and 26/40 (was 23/40 and 17/40
-/// with the single grid cell's candidate). Started at the true pose, 75 of 80 such frames
-/// stay within 5 mm / 0.2 deg, so the misses are basins, not a biased optimum: neighbouring
-/// minima about 4 cm along the IMU z axis (2 cm shelf boards, little floor in view) and
-/// 10-17 mm along y (thin side panels under 12 mm depth noise at 3 m). The floors below guard
-/// those figures against regressions.
+/// Zero false convergences in every case: the wrong minima that settle (shelf boards aliased
+/// a board spacing off, ~1.3 cm slips) keep at most 0.971 of the frame within the final gate
+/// and are reported as [`StopReason::PoorFit`] by the inlier-ratio verdict.
+///
+/// The recovery rate is NOT yet the issue's 95 %: edge-filtered 94/100 from up to 10 cm /
+/// 5 deg and 82/100 from up to 20 cm / 10 deg (flying pixels kept: 35/40, 30/40; this test
+/// was 31/40 and 26/40 before back-face culling of thin structures, normal-compatible coarse
+/// pairs, planar normals on thin boards and the settling gate). The misses: PoorFit runs a
+/// board spacing off after large rotation errors, ~1.3 cm slips near thin panels, and frames
+/// whose noisy optimum is ~9 mm / 0.25 deg from the truth (started at the truth they end
+/// there too). The floors below (one case of slack) guard these figures against regressions.
 #[test]
 fn point_to_plane_recovery_rate_on_the_simulated_room() {
-    let (good, false_converged, misses) = recovery_rate(40, 0.1, 5.0);
-    eprintln!("sim room, up to 10 cm / 5 deg: {good}/40 within 5 mm / 0.2 deg, {false_converged} converged > 5 cm off; misses {misses:#?}");
-    assert_eq!(false_converged, 0, "{misses:#?}");
-    assert!(good >= 30, "{good}/40: {misses:#?}");
-    let (good, false_converged, misses) = recovery_rate(40, 0.2, 10.0);
-    eprintln!("sim room, up to 20 cm / 10 deg: {good}/40 within 5 mm / 0.2 deg, {false_converged} converged > 5 cm off; misses {misses:#?}");
-    assert_eq!(false_converged, 0, "{misses:#?}");
-    assert!(good >= 25, "{good}/40: {misses:#?}");
+    for (kind, name, cases, floors) in [
+        (Frame::Filtered, "edge-filtered", 100, [93, 81]),
+        (Frame::Raw, "flying pixels kept", 40, [34, 29]),
+    ] {
+        for ((max_t, max_r), floor) in [(0.1, 5.0), (0.2, 10.0)].into_iter().zip(floors) {
+            let (good, false_converged, misses) = recovery_rate(kind, cases, max_t, max_r);
+            eprintln!(
+                "sim room, {name}, up to {:.0} cm / {max_r} deg: {good}/{cases} within 5 mm / \
+                 0.2 deg, {false_converged} converged > 5 cm off; misses {misses:#?}",
+                max_t * 100.0
+            );
+            assert_eq!(false_converged, 0, "{name}: {misses:#?}");
+            assert!(
+                good >= floor,
+                "{name}: {good}/{cases} < {floor}: {misses:#?}"
+            );
+        }
+    }
 }
 
 #[test]
@@ -155,8 +189,8 @@ fn both_directions_agree_without_noise() {
     );
     runner
         .run(&(0.5..w.sim.config.duration_s - 0.5), |t| {
-            let (a, ta) = frame_with_leaf(w, t, false, 1, 0.02);
-            let (b, tb) = frame_with_leaf(w, t + 0.1, false, 2, 0.02);
+            let (a, ta) = frame_with_leaf(w, t, Frame::NoiseOff, 1, 0.02);
+            let (b, tb) = frame_with_leaf(w, t + 0.1, Frame::NoiseOff, 2, 0.02);
             let (ia, ib) = (
                 MapIndex::build(&a, &params).unwrap(),
                 MapIndex::build(&b, &params).unwrap(),
@@ -181,7 +215,7 @@ fn both_directions_agree_without_noise() {
 #[test]
 fn simulated_room_is_well_constrained() {
     let w = world();
-    let (frame, truth) = frame_at(w, 4.0, true, 3);
+    let (frame, truth) = frame_at(w, 4.0, Frame::Filtered, 3);
     let init = truth
         * Pose::from_parts(
             Translation3::new(0.05, -0.03, 0.02),

@@ -438,7 +438,31 @@ fn collinear_correspondences_are_a_degenerate_svd_error() {
 
 #[test]
 fn invalid_parameters_are_rejected_by_name() {
-    let cases: [(IcpParams, &str); 7] = [
+    let cases: [(IcpParams, &str); 10] = [
+        (
+            IcpParams {
+                max_normal_angle_deg: Some(120.0),
+                ..IcpParams::default()
+            },
+            "max_normal_angle_deg",
+        ),
+        (
+            IcpParams {
+                source_normal_radius_m: 0.0,
+                ..IcpParams::default()
+            },
+            "source_normal_radius_m",
+        ),
+        (
+            IcpParams {
+                schedule: Some(Schedule {
+                    settle_ratio: f64::NAN,
+                    ..Schedule::default()
+                }),
+                ..IcpParams::default()
+            },
+            "schedule.settle_ratio",
+        ),
         (
             IcpParams {
                 min_inlier_ratio: 1.5,
@@ -465,6 +489,7 @@ fn invalid_parameters_are_rejected_by_name() {
                 schedule: Some(Schedule {
                     start_m: 1.0,
                     shrink: 1.5,
+                    ..Schedule::default()
                 }),
                 ..IcpParams::default()
             },
