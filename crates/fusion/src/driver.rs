@@ -189,7 +189,9 @@ pub fn run<F: FrameFilter, R: Registrar>(
                 (Some(_), None) => true,
                 _ => false,
             };
-            if complete_first && ready.is_some_and(|r| r <= t) {
+            // A correction due at the very first sample waits for it: before any IMU sample the
+            // filter has no state to correct (the fix would be refused as not initialized).
+            if complete_first && ready.is_some_and(|r| r < t || (r == t && k > 0)) {
                 let f = busy.pop_front().expect("checked above");
                 let outcome = loc.apply_correction(&f.correction);
                 out.frames.push(log(&f, outcome.verdict, outcome.state));

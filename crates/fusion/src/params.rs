@@ -319,7 +319,10 @@ impl Default for ReacquireParams {
             max_starts_per_frame: 100,
             coarse_points: 400,
             refine_best: 3,
-            min_inlier_ratio: 0.9,
+            // A true pose keeps >= 0.99 of an edge-filtered frame within the final gate on
+            // the simulator's room; wrong ones that settle (a board spacing off, a mirrored
+            // room half) 0.88-0.94.
+            min_inlier_ratio: 0.97,
             max_inlier_rmse: 0.015,
         }
     }

@@ -269,7 +269,7 @@ impl Registrar for FakeIcp {
         }
         let inside = dt < self.basin_m && dr < self.basin_rad;
         let (transform, ratio, rmse) = if inside {
-            (truth * exp(&d), 0.9, 0.01)
+            (truth * exp(&d), 0.99, 0.01)
         } else {
             (*initial, 0.3 + 0.1 * self.rng.random::<f64>(), 0.06)
         };
