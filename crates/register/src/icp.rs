@@ -380,6 +380,14 @@ impl Icp {
                 for (k, s) in self.sample.iter().enumerate() {
                     acc.add_plane(map, p.search, s, normals.get(k).copied().flatten());
                 }
+                if acc.count < p.min_correspondences && !normals.is_empty() {
+                    // A guess rotated further off than the normal test allows (a tuning pair
+                    // 30+ deg apart): this iteration pairs by distance alone.
+                    acc.reset();
+                    for s in &self.sample {
+                        acc.add_plane(map, p.search, s, None);
+                    }
+                }
             }
             if acc.count < p.min_correspondences {
                 return (t, it, StopReason::TooFewCorrespondences);
@@ -546,6 +554,14 @@ impl Normal {
             count: 0,
             r2_sum: 0.0,
         }
+    }
+
+    /// Drops the accumulated pairs (same pose, gate and kernel).
+    fn reset(&mut self) {
+        self.h = Matrix6::zeros();
+        self.g = Vector6::zeros();
+        self.count = 0;
+        self.r2_sum = 0.0;
     }
 
     #[inline]
