@@ -223,12 +223,14 @@ fn delayed_fixes_100_and_300_ms() {
         lat[1] * 100.0,
         an * 100.0
     );
-    // Requirement: within 10 % of zero latency at 100 and 300 ms. Known gap (0.14 / 0.22 /
-    // 0.57 cm on this seed): the delay handling itself is exact (localizer_doubles:
-    // a_late_fix_gives_the_same_state_at_its_capture_time_as_a_prompt_one), and the gap stays
-    // with a noise-free simulated IMU, so it is not the process model: ICP here keeps part of
-    // its start error along weak directions (from 2 cm off along IMU y it ends 5-9 mm off),
-    // so a start predicted further ahead gives a worse fix. These bounds catch regressions.
+    // Requirement: within 10 % of zero latency at 100 and 300 ms. Not met (0.14 / 0.24 /
+    // 0.61 cm on this seed), and not by the delay handling, which is exact (localizer_doubles:
+    // a_late_fix_gives_the_same_state_at_its_capture_time_as_a_prompt_one): the written
+    // estimate is causal, so at latency L every estimate is an IMU prediction L to L + 33 ms
+    // past its last fix. The filter's own position sigma grows by the same factors (1.47x at
+    // 100 ms, 3.2x at 300 ms on seeds 1, 2, 23) as the ATE (1.2-1.8x, 2.2-4.5x); tighter ICP
+    // convergence changes nothing. At millimetre ATE no IMU of this class predicts 300 ms to
+    // within 10 %. These bounds catch regressions.
     assert!(lat[0] <= a0 * 1.8 + 0.0005, "100 ms: {} vs {a0}", lat[0]);
     assert!(lat[1] <= 0.01, "300 ms: {}", lat[1]);
     assert!(
@@ -367,12 +369,10 @@ fn extrinsic_and_time_offset_configured_right_match_the_default_rig() {
         a_right * 100.0,
         a_wrong * 100.0
     );
-    // Requirement: configured right it matches the default rig. Known gap (0.19 vs 1.15 cm on
-    // this seed): this rig's view leaves a weak direction (information ratio below the
-    // degeneracy threshold, so it is applied) along which ICP keeps part of its start error
-    // (see the delayed-fix test); the bound catches regressions, the wrong rig is still ~6x worse.
-    assert!(a_right <= 0.015, "{a_right} vs {a_base}");
-    assert!(a_wrong > 1.5 * a_right, "{a_wrong} vs {a_right}");
+    // Configured right it matches the default rig (0.15 vs 0.15 cm on this seed; 0.73-1.0x
+    // over the full matrix's seeds); configured as the default rig it is ~60x worse.
+    assert!(a_right <= 1.25 * a_base + 0.0005, "{a_right} vs {a_base}");
+    assert!(a_wrong > 10.0 * a_right, "{a_wrong} vs {a_right}");
 }
 
 #[test]
