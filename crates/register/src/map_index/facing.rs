@@ -9,9 +9,13 @@
 //!
 //! The free side is found from the map alone: along the normal, one side reaches another,
 //! parallel map surface within a few centimetres across an empty gap (the structure's other
-//! face; a noisy surface's own points fill the gap), the other does not. Faces with free space (or other surfaces) on both sides within the probe range,
-//! and faces with nothing on either side (walls, floors, thick furniture), stay unoriented and
-//! are matched as before.
+//! face; a noisy surface's own points fill the gap), the other does not. Faces with other
+//! surfaces on both sides within the probe range, and faces with nothing on either side
+//! (walls, floors, thick furniture), stay unoriented and are matched as before.
+//!
+//! Limit: from points alone two stacked objects (a book on a thick box) look like one thick
+//! structure, so the box top within a couple of centimetres of the book's edge is oriented
+//! downwards and culled when seen from above: a thin rim, not the surface.
 
 use super::MapIndex;
 
@@ -43,8 +47,9 @@ const PARALLEL_COS: f32 = 0.8;
 /// Two passes: each point's own verdict (which side is blocked), then a vote of its
 /// coplanar graph neighbours. A real face gives the same verdict all over; depth noise and a
 /// sensor's quantization layers (a real frame 3 m away is terraced in 2.6 cm steps) give
-/// scattered ones, and those points stay unoriented (on the real TUM frame, 316 of 20,124
-/// points are oriented, half of them towards the camera; 3,655 were before the vote).
+/// scattered ones, and those points stay unoriented (on the real TUM frame, a single view
+/// with nothing thin in it, 164 of 20,124 points end up oriented; 3,655 did without the vote
+/// and cost 9 % of the inliers).
 pub(super) fn orient_thin_faces(index: &mut MapIndex) -> Vec<bool> {
     let len = index.points.len();
     if index.grid.is_none() {
