@@ -33,7 +33,8 @@
 //!
 //! Visibility: the source's viewpoint is its sensor; a map point whose normal is oriented
 //! ([`MapIndex::is_oriented`]: a face of a thin structure) and turned away from the sensor is
-//! never a correspondence, in the iterations or the diagnostics. Without this a frame a
+//! never a correspondence, in the iterations or the diagnostics: the nearest point of the
+//! structure's visible face replaces it ([`MapIndex::visible`]). Without this a frame a
 //! board's thickness off matches the hidden face as well as the visible one. In the sampled
 //! (coarse) iterations a pair also needs the source normal and the map normal within
 //! `max_normal_angle_deg`.
@@ -359,7 +360,8 @@ impl Icp {
                     let j = match (warm, self.links.get(k).copied()) {
                         (true, Some(l)) if l != NO_LINK => Some(descend(map, l, &qf) as usize),
                         _ => lookup(map, p.search, &qf),
-                    };
+                    }
+                    .and_then(|j| map.visible(j, &qf, &acc.sensor));
                     let l = j.map_or(NO_LINK, |j| j as u32);
                     if warm {
                         self.links[k] = l;
@@ -456,12 +458,14 @@ impl Icp {
         for pt in source.points.iter().filter(|p| is_finite(p)) {
             let s = [pt.x, pt.y, pt.z];
             let q = rt.apply(&s);
-            let Some(j) = lookup(map, p.search, &f32s(&q)) else {
+            let qf = f32s(&q);
+            let Some(j) = lookup(map, p.search, &qf).and_then(|j| map.visible(j, &qf, &sensor))
+            else {
                 continue;
             };
             let diff = q - v3(&map.points[j]);
             let d2 = diff.norm_squared();
-            if d2 > gate2 || !map.faces(j, &sensor) {
+            if d2 > gate2 {
                 continue;
             }
             correspondences += 1;
@@ -600,7 +604,8 @@ impl Normal {
         normal: Option<[f32; 3]>,
     ) {
         let q = self.rt.apply(s);
-        if let Some(j) = lookup(map, search, &f32s(&q)) {
+        let qf = f32s(&q);
+        if let Some(j) = lookup(map, search, &qf).and_then(|j| map.visible(j, &qf, &self.sensor)) {
             if let Some(ns) = normal {
                 let m = v3(&map.normals[j]);
                 let c = (self.rt.r * v3(&ns)).dot(&m);

@@ -32,15 +32,16 @@
 //!
 //! - **Visibility and normals**: map faces of thin structures (boards, table tops, panels whose
 //!   other face is also mapped) get normals oriented to their free side, and a frame point never
-//!   matches a face turned away from the sensor (the cloud's viewpoint); in the coarse
+//!   matches a face turned away from the sensor (the cloud's viewpoint) but the nearest point of
+//!   the face it sees ([`MapIndex::visible`]); in the coarse
 //!   iterations a pair also needs compatible normals (30 deg; source normals from a hash grid of
 //!   the frame); the gate shrinks only once an update has settled.
 //!
 //! # Known limits
 //! Local registration: on the simulator's furnished room (shelves of 2 cm boards 0.42 m apart,
-//! little floor in view), edge-filtered noisy VGA frames reach 5 mm / 0.2 deg in 94 % of cases
-//! from up to 10 cm / 5 deg and 82 % from up to 20 cm / 10 deg (tests/sim_property.rs; the
-//! issue asks for 95 %). The misses are a board spacing off after large rotation errors,
+//! little floor in view), edge-filtered noisy VGA frames reach 5 mm / 0.2 deg in 96 % of cases
+//! from up to 10 cm / 5 deg and 85 % from up to 20 cm / 10 deg (tests/sim_property.rs; the
+//! issue asks for 95 % over the latter). The misses are a board spacing off after large rotation errors,
 //! ~1.3 cm slips near thin panels, and noisy frames whose optimum is ~9 mm off; the wrong
 //! minima that settle are reported as [`StopReason::PoorFit`] by the inlier-ratio verdict
 //! (`IcpParams::min_inlier_ratio`), none as converged. Gate the results (inlier ratio,

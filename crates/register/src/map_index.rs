@@ -64,6 +64,9 @@ pub struct MapIndex {
     /// Normals turned towards free space (thin structures' faces, see [`facing`]): a frame
     /// point may only match such a map point from its front.
     pub(crate) oriented: Vec<bool>,
+    /// For an oriented point, a point of the structure's other face: where the search for a
+    /// visible match starts when the nearest map point is turned away from the sensor.
+    pub(crate) partner: Vec<u32>,
     pub(crate) tree: ImmutableKdTree<f32, 3>,
     pub(crate) grid: Option<NearestGrid>,
     /// Up to [`GRAPH_K`] nearest other map points of each point (padded with the point
@@ -182,12 +185,13 @@ impl MapIndex {
             normals,
             normal_ok,
             oriented: Vec::new(),
+            partner: Vec::new(),
             tree,
             grid,
             graph,
             stats,
         };
-        index.oriented = facing::orient_thin_faces(&mut index);
+        (index.oriented, index.partner) = facing::orient_thin_faces(&mut index);
         Ok(index)
     }
 
@@ -272,6 +276,40 @@ impl MapIndex {
             }
         }
         Some((j as usize, d2))
+    }
+
+    /// The map point a sensor at `sensor` (MAP) sees nearest to `q`, given `q`'s nearest map
+    /// point `j`: `j` itself unless it is an oriented face turned away from the sensor; then
+    /// the nearest point of the structure's other face, by a descent from `j`'s partner over
+    /// points that face the sensor. `None` if there is none. (Dropping the back-facing match
+    /// instead would drop exactly the points that pull a frame slid into a board back out.)
+    #[inline]
+    pub fn visible(&self, j: usize, q: &[f32; 3], sensor: &[f64; 3]) -> Option<usize> {
+        if self.faces(j, sensor) {
+            return Some(j);
+        }
+        let mut k = self.partner[j];
+        if k == facing::NO_PARTNER || !self.faces(k as usize, sensor) {
+            return None;
+        }
+        let d =
+            |p: &[f32; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+        let mut d2 = d(&self.points[k as usize]);
+        for _ in 0..16 {
+            let mut moved = false;
+            for &n in &self.graph[k as usize] {
+                let dn = d(&self.points[n as usize]);
+                if dn < d2 && self.faces(n as usize, sensor) {
+                    d2 = dn;
+                    k = n;
+                    moved = true;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        Some(k as usize)
     }
 
     /// Exact nearest map point: (index, squared distance).

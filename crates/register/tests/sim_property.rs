@@ -140,18 +140,19 @@ fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usi
 /// a board spacing off, ~1.3 cm slips) keep at most 0.971 of the frame within the final gate
 /// and are reported as [`StopReason::PoorFit`] by the inlier-ratio verdict.
 ///
-/// The recovery rate is NOT yet the 95 %: edge-filtered 94/100 from up to 10 cm /
-/// 5 deg and 82/100 from up to 20 cm / 10 deg (flying pixels kept: 35/40, 30/40; this test
-/// was 31/40 and 26/40 before back-face culling of thin structures, normal-compatible coarse
-/// pairs, planar normals on thin boards and the settling gate). The misses: PoorFit runs a
-/// board spacing off after large rotation errors, ~1.3 cm slips near thin panels, and frames
-/// whose noisy optimum is ~9 mm / 0.25 deg from the truth (started at the truth they end
-/// there too). The floors below (one case of slack) guard these figures against regressions.
+/// From up to 10 cm / 5 deg, edge-filtered frames reach the 95 % (96/100); from up
+/// to 20 cm / 10 deg, the full range, they do not yet (85/100). Flying pixels kept:
+/// 37/40 and 32/40 (this test was 31/40 and 26/40 before back-face culling of thin
+/// structures with visible matches, normal-compatible coarse pairs, planar normals on thin
+/// boards and the settling gate). The misses: PoorFit runs a board spacing off after large
+/// rotation errors (the shelves' boards alias), ~1.3 cm slips, and frames whose noisy
+/// optimum is ~9 mm / 0.25 deg from the truth (started at the truth they end there too). The
+/// floors below (one case of slack) guard these figures against regressions.
 #[test]
 fn point_to_plane_recovery_rate_on_the_simulated_room() {
     for (kind, name, cases, floors) in [
-        (Frame::Filtered, "edge-filtered", 100, [93, 81]),
-        (Frame::Raw, "flying pixels kept", 40, [34, 29]),
+        (Frame::Filtered, "edge-filtered", 100, [95, 84]),
+        (Frame::Raw, "flying pixels kept", 40, [36, 31]),
     ] {
         for ((max_t, max_r), floor) in [(0.1, 5.0), (0.2, 10.0)].into_iter().zip(floors) {
             let (good, false_converged, misses) = recovery_rate(kind, cases, max_t, max_r);

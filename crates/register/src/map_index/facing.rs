@@ -42,7 +42,8 @@ const GAP_FRACTION: f32 = 0.35;
 const PARALLEL_COS: f32 = 0.8;
 
 /// Orients the normals of thin structures' faces towards their free side; returns, per map
-/// point, whether its normal is oriented.
+/// point, whether its normal is oriented and a point of the structure's other face
+/// ([`NO_PARTNER`] if not oriented).
 ///
 /// Two passes: each point's own verdict (which side is blocked), then a vote of its
 /// coplanar graph neighbours. A real face gives the same verdict all over; depth noise and a
@@ -50,25 +51,26 @@ const PARALLEL_COS: f32 = 0.8;
 /// scattered ones, and those points stay unoriented (on the real TUM frame, a single view
 /// with nothing thin in it, 164 of 20,124 points end up oriented; 3,655 did without the vote
 /// and cost 9 % of the inliers).
-pub(super) fn orient_thin_faces(index: &mut MapIndex) -> Vec<bool> {
+pub(super) fn orient_thin_faces(index: &mut MapIndex) -> (Vec<bool>, Vec<u32>) {
     let len = index.points.len();
     if index.grid.is_none() {
-        return vec![false; len];
+        return (vec![false; len], vec![NO_PARTNER; len]);
     }
-    // +1: free along the stored normal, -1: free against it, 0: no verdict.
-    let free_side: Vec<i8> = (0..len)
+    // +1: free along the stored normal, -1: free against it, 0: no verdict; and the point
+    // of the other face that blocks the other side.
+    let (free_side, mut partner): (Vec<i8>, Vec<u32>) = (0..len)
         .map(|i| {
             if !index.normal_ok[i] {
-                return 0;
+                return (0, NO_PARTNER);
             }
             let n = index.normals[i];
             match (blocked(index, i, n, 1.0), blocked(index, i, n, -1.0)) {
-                (true, false) => -1,
-                (false, true) => 1,
-                _ => 0,
+                (Some(j), None) => (-1, j as u32),
+                (None, Some(j)) => (1, j as u32),
+                _ => (0, NO_PARTNER),
             }
         })
-        .collect();
+        .unzip();
     let mut oriented = vec![false; len];
     for i in 0..len {
         if free_side[i] == 0 {
@@ -99,43 +101,51 @@ pub(super) fn orient_thin_faces(index: &mut MapIndex) -> Vec<bool> {
         }
     }
     for i in 0..len {
-        if oriented[i] && free_side[i] < 0 {
+        if !oriented[i] {
+            partner[i] = NO_PARTNER;
+        } else if free_side[i] < 0 {
             let n = index.normals[i];
             index.normals[i] = [-n[0], -n[1], -n[2]];
         }
     }
-    oriented
+    (oriented, partner)
 }
+
+/// No other face recorded.
+pub(crate) const NO_PARTNER: u32 = u32::MAX;
 
 /// Coplanar graph neighbours needed for the vote, of which a majority must agree.
 const MIN_FACE_NEIGHBOURS: usize = 3;
 
-/// Does a parallel map surface lie behind point `i` along `sign * n` within the probe range?
-fn blocked(index: &MapIndex, i: usize, n: [f32; 3], sign: f32) -> bool {
+/// A point of a parallel map surface behind point `i` along `sign * n` within the probe
+/// range, if there is one.
+fn blocked(index: &MapIndex, i: usize, n: [f32; 3], sign: f32) -> Option<usize> {
     let p = index.points[i];
     // The nearest other map point (first graph link) gives the local spacing.
     let nearest = index.points[index.graph[i][0] as usize];
     let spacing = ((0..3).map(|a| (nearest[a] - p[a]).powi(2)).sum::<f32>()).sqrt();
     // Faces closer than the map's own spacing are not resolved by it.
-    PROBES.iter().filter(|&&s| s >= 0.9 * spacing).any(|&s| {
-        let hit = (HIT_FRACTION * s).max(spacing).min(MAX_HIT_FRACTION * s);
-        let d = sign * s;
-        let q = [p[0] + d * n[0], p[1] + d * n[1], p[2] + d * n[2]];
-        let Some((j, d2)) = index.nearest_fast(&q) else {
-            return false;
-        };
-        let m = index.normals[j];
-        let cos = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).abs();
-        let hit = j != i && d2 < hit * hit && index.normal_ok[j] && cos > PARALLEL_COS;
-        // Two faces enclose an empty gap; a noisy surface's points fill it.
-        hit && {
-            let h = 0.5 * d;
-            let mid = [p[0] + h * n[0], p[1] + h * n[1], p[2] + h * n[2]];
-            index
-                .nearest_fast(&mid)
-                .is_none_or(|(_, m2)| m2 > (GAP_FRACTION * s).powi(2))
-        }
-    })
+    PROBES
+        .iter()
+        .filter(|&&s| s >= 0.9 * spacing)
+        .find_map(|&s| {
+            let hit = (HIT_FRACTION * s).max(spacing).min(MAX_HIT_FRACTION * s);
+            let d = sign * s;
+            let q = [p[0] + d * n[0], p[1] + d * n[1], p[2] + d * n[2]];
+            let (j, d2) = index.nearest_fast(&q)?;
+            let m = index.normals[j];
+            let cos = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).abs();
+            let hit = j != i && d2 < hit * hit && index.normal_ok[j] && cos > PARALLEL_COS;
+            // Two faces enclose an empty gap; a noisy surface's points fill it.
+            let gap = || {
+                let h = 0.5 * d;
+                let mid = [p[0] + h * n[0], p[1] + h * n[1], p[2] + h * n[2]];
+                index
+                    .nearest_fast(&mid)
+                    .is_none_or(|(_, m2)| m2 > (GAP_FRACTION * s).powi(2))
+            };
+            (hit && gap()).then_some(j)
+        })
 }
 
 #[cfg(test)]
@@ -197,8 +207,23 @@ mod tests {
             down > 0 && up == 0 && none == 0,
             "bottom: {up} up, {down} down, {none} unoriented"
         );
-        // Seen from above, the top faces the sensor and the bottom does not.
+        // A frame point slid 3 cm into the table top, seen from above: its nearest map point
+        // is on the hidden bottom face; the visible match is the top face right above it.
         let above = [0.4, 0.4, 2.0];
+        let q = [0.41, 0.39, 1.01];
+        let (j, _) = map.nearest_exact(&q);
+        assert!(map.point(j)[2] < 1.02, "nearest {:?}", map.point(j));
+        let v = map.visible(j, &q, &above).expect("the top face is visible");
+        let top = map.point(v);
+        assert!(
+            (top[2] - 1.04).abs() < 1e-6
+                && (top[0] - 0.41).abs() < 0.011
+                && (top[1] - 0.39).abs() < 0.011,
+            "visible match {top:?}"
+        );
+        // From below the bottom face is the visible one.
+        assert_eq!(map.visible(j, &q, &[0.4, 0.4, 0.0]), Some(j));
+        // Seen from above, the top faces the sensor and the bottom does not.
         for i in 0..map.len() {
             let p = map.point(i);
             if (0.2..0.6).contains(&p[0]) && (0.2..0.6).contains(&p[1]) {
