@@ -22,150 +22,18 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use maploc_fusion::driver::{self, DriverParams, FrameLog, RunResult};
-use maploc_fusion::engine::{build_localizer, EngineParams};
-use maploc_fusion::params::Extrinsic;
+mod simrun;
+use simrun::{config, errors, eskf, mean_nees, per_sample_errors, run, sim};
+
+use maploc_fusion::driver::{FrameLog, RunResult};
 use maploc_fusion::{LocalizerParams, Mode, TrackingState};
 use maploc_geom::pose::{pose_distance, right_difference};
-use maploc_sim::{simulate, MapTilt, OriginError, SceneKind, SimConfig, SimOutput, TrajectoryKind};
+use maploc_sim::{OriginError, SceneKind, SimOutput, TrajectoryKind};
 use nalgebra::Vector6;
 
 // ---------------------------------------------------------------------------------------
-// Runs (the helpers mirror sim_e2e.rs, with errors that name the case and seed)
+// Runs: the shared helpers are in simrun/
 // ---------------------------------------------------------------------------------------
-
-/// How far off the configured noise densities are from the simulated ones (sim_e2e.rs).
-const OFF: f64 = 0.5;
-
-fn config(trajectory: TrajectoryKind, secs: f64, seed: u64) -> SimConfig {
-    let mut c = SimConfig::small(trajectory, secs);
-    c.seed = seed;
-    c.map_tilt = Some(MapTilt::default());
-    c.origin_error = Some(OriginError::default());
-    c
-}
-
-fn sim(cfg: &SimConfig, what: &str) -> SimOutput {
-    simulate(cfg).unwrap_or_else(|e| panic!("{what}, seed {}: simulate: {e}", cfg.seed))
-}
-
-/// ESKF parameters for a simulated rig: the rig as configured, noise densities 2x off.
-fn eskf(cfg: &SimConfig) -> LocalizerParams {
-    let mut p = LocalizerParams::default();
-    p.rig.t_imu_cam = Extrinsic::from_pose(&cfg.t_imu_cam);
-    p.rig.camera_time_offset_s = -cfg.camera.time_offset_s;
-    let rate = cfg.imu.rate_hz;
-    p.eskf.accel_noise_density = OFF * cfg.imu.noise.accel_white_mps2 / rate.sqrt();
-    p.eskf.gyro_noise_density = OFF * cfg.imu.noise.gyro_white_radps / rate.sqrt();
-    p.eskf.accel_bias_random_walk = OFF * cfg.imu.noise.accel_bias_walk;
-    p.eskf.gyro_bias_random_walk = OFF * cfg.imu.noise.gyro_bias_walk;
-    p
-}
-
-fn run(sim: &SimOutput, p: &LocalizerParams, latency_s: f64, what: &str) -> RunResult {
-    let seed = sim.config.seed;
-    let mut loc = build_localizer(p, &EngineParams::default(), &sim.map, &sim.sequence)
-        .unwrap_or_else(|e| panic!("{what}, seed {seed}: build_localizer: {e}"));
-    let r = driver::run(
-        &mut loc,
-        &sim.sequence,
-        &DriverParams {
-            latency_s,
-            single_worker: false,
-        },
-        &mut || 0,
-        &mut |_| {},
-    );
-    assert_eq!(
-        r.estimates.len(),
-        sim.sequence.ground_truth.len(),
-        "{what}, seed {seed}: one estimate per IMU sample"
-    );
-    r
-}
-
-/// Position (m) and rotation (rad) error of every estimate, with its time (s).
-fn per_sample_errors(r: &RunResult, sim: &SimOutput) -> Vec<(f64, f64, f64)> {
-    r.estimates
-        .iter()
-        .zip(&sim.sequence.ground_truth)
-        .map(|(e, g)| {
-            assert_eq!(e.t, g.t, "estimate and truth stamps differ");
-            (
-                e.t.as_secs_f64(),
-                (e.t_map_imu.translation.vector - g.pose.translation.vector).norm(),
-                e.t_map_imu.rotation.angle_to(&g.pose.rotation),
-            )
-        })
-        .collect()
-}
-
-/// ATE (m) and rotation RMSE (deg) of estimates from `from_s` on; infinite when none.
-fn errors(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
-    let (mut s, mut q, mut n) = (0.0, 0.0, 0usize);
-    for (t, dp, dr) in per_sample_errors(r, sim) {
-        if t >= from_s {
-            s += dp * dp;
-            q += dr * dr;
-            n += 1;
-        }
-    }
-    if n == 0 {
-        return (f64::INFINITY, f64::INFINITY);
-    }
-    ((s / n as f64).sqrt(), (q / n as f64).sqrt().to_degrees())
-}
-
-/// Mean position NEES over one estimate per 8 IMU samples after `from_s`, and the effective
-/// number of independent samples behind that mean.
-fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
-    let mut v = Vec::new();
-    for (e, g) in r
-        .estimates
-        .iter()
-        .zip(&sim.sequence.ground_truth)
-        .step_by(8)
-    {
-        if e.t.as_secs_f64() < from_s {
-            continue;
-        }
-        let d = e.t_map_imu.translation.vector - g.pose.translation.vector;
-        let Some(inv) = e.position_covariance_map().try_inverse() else {
-            return (f64::NAN, 0.0);
-        };
-        v.push((d.transpose() * inv * d)[(0, 0)]);
-    }
-    if v.is_empty() {
-        return (f64::NAN, 0.0);
-    }
-    (
-        v.iter().sum::<f64>() / v.len() as f64,
-        effective_samples(&v),
-    )
-}
-
-/// n / (1 + 2 sum rho_k) over the initial positive autocorrelation sequence (Geyer).
-fn effective_samples(v: &[f64]) -> f64 {
-    let n = v.len();
-    let m = v.iter().sum::<f64>() / n as f64;
-    let c = |k: usize| {
-        v.iter()
-            .zip(&v[k..])
-            .map(|(a, b)| (a - m) * (b - m))
-            .sum::<f64>()
-            / n as f64
-    };
-    let c0 = c(0).max(1e-300);
-    let mut sum = 0.0;
-    for k in 1..n / 2 {
-        let rho = c(k) / c0;
-        if rho <= 0.0 {
-            break;
-        }
-        sum += rho;
-    }
-    n as f64 / (1.0 + 2.0 * sum)
-}
 
 /// Rejections per reason, for the note column ("" when none).
 fn rejections(r: &RunResult) -> String {

@@ -2,112 +2,17 @@
 //! reduced-resolution sequences, one seed per case. Conditions are not the simulator's truth:
 //! the origin is perturbed (5 cm / 3 deg) and the ESKF noise densities are 2x the simulated.
 
-use maploc_fusion::driver::{self, DriverParams, RunResult};
-use maploc_fusion::engine::{build_localizer, EngineParams};
-use maploc_fusion::params::Extrinsic;
+mod simrun;
+use simrun::{config, effective_samples, errors, eskf, mean_nees};
+
+use maploc_fusion::driver::RunResult;
 use maploc_fusion::{LocalizerParams, Mode, TrackingState};
 use maploc_geom::pose::right_difference;
-use maploc_sim::{simulate, MapTilt, OriginError, SceneKind, SimConfig, SimOutput, TrajectoryKind};
+use maploc_sim::{simulate, OriginError, SceneKind, SimOutput, TrajectoryKind};
 
-fn config(trajectory: TrajectoryKind, secs: f64, seed: u64) -> SimConfig {
-    let mut c = SimConfig::small(trajectory, secs);
-    c.seed = seed;
-    c.map_tilt = Some(MapTilt::default());
-    c.origin_error = Some(OriginError::default());
-    c
-}
-
-/// ESKF parameters for a simulated rig: the rig as configured, noise densities 2x the
-/// simulator's per-sample noise converted to densities.
-/// How far off the configured noise densities are from the simulated ones.
-const OFF: f64 = 0.5;
-
-fn eskf(cfg: &SimConfig) -> LocalizerParams {
-    let mut p = LocalizerParams::default();
-    p.rig.t_imu_cam = Extrinsic::from_pose(&cfg.t_imu_cam);
-    p.rig.camera_time_offset_s = -cfg.camera.time_offset_s;
-    let rate = cfg.imu.rate_hz;
-    p.eskf.accel_noise_density = OFF * cfg.imu.noise.accel_white_mps2 / rate.sqrt();
-    p.eskf.gyro_noise_density = OFF * cfg.imu.noise.gyro_white_radps / rate.sqrt();
-    p.eskf.accel_bias_random_walk = OFF * cfg.imu.noise.accel_bias_walk;
-    p.eskf.gyro_bias_random_walk = OFF * cfg.imu.noise.gyro_bias_walk;
-    p
-}
-
+/// A run of the localizer in this file (failures name the file's case as "sim_e2e").
 fn run(sim: &SimOutput, p: &LocalizerParams, latency_s: f64) -> RunResult {
-    let mut loc = build_localizer(p, &EngineParams::default(), &sim.map, &sim.sequence).unwrap();
-    driver::run(
-        &mut loc,
-        &sim.sequence,
-        &DriverParams {
-            latency_s,
-            single_worker: false,
-        },
-        &mut || 0,
-        &mut |_| {},
-    )
-}
-
-/// ATE (m) and rotation RMSE (deg) of estimates from `from_s` on (stamps match the truth).
-fn errors(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
-    let (mut s, mut q, mut n) = (0.0, 0.0, 0usize);
-    for (e, g) in r.estimates.iter().zip(&sim.sequence.ground_truth) {
-        assert_eq!(e.t, g.t);
-        if e.t.as_secs_f64() < from_s {
-            continue;
-        }
-        s += (e.t_map_imu.translation.vector - g.pose.translation.vector).norm_squared();
-        q += e.t_map_imu.rotation.angle_to(&g.pose.rotation).powi(2);
-        n += 1;
-    }
-    ((s / n as f64).sqrt(), (q / n as f64).sqrt().to_degrees())
-}
-
-/// Mean position NEES over one estimate per frame interval after `from_s`, and the
-/// effective number of independent samples behind that mean.
-fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
-    let mut v = Vec::new();
-    for (e, g) in r
-        .estimates
-        .iter()
-        .zip(&sim.sequence.ground_truth)
-        .step_by(8)
-    {
-        if e.t.as_secs_f64() < from_s {
-            continue;
-        }
-        let d = e.t_map_imu.translation.vector - g.pose.translation.vector;
-        let c = e.position_covariance_map();
-        v.push((d.transpose() * c.try_inverse().unwrap() * d)[(0, 0)]);
-    }
-    (
-        v.iter().sum::<f64>() / v.len() as f64,
-        effective_samples(&v),
-    )
-}
-
-/// n / (1 + 2 sum rho_k): the autocorrelation sum runs over the initial positive sequence
-/// (Geyer), since consecutive NEES values share the filter's memory and the map's errors.
-fn effective_samples(v: &[f64]) -> f64 {
-    let n = v.len();
-    let m = v.iter().sum::<f64>() / n as f64;
-    let c = |k: usize| {
-        v.iter()
-            .zip(&v[k..])
-            .map(|(a, b)| (a - m) * (b - m))
-            .sum::<f64>()
-            / n as f64
-    };
-    let c0 = c(0).max(1e-300);
-    let mut sum = 0.0;
-    for k in 1..n / 2 {
-        let rho = c(k) / c0;
-        if rho <= 0.0 {
-            break;
-        }
-        sum += rho;
-    }
-    n as f64 / (1.0 + 2.0 * sum)
+    simrun::run(sim, p, latency_s, "sim_e2e")
 }
 
 #[test]
