@@ -437,42 +437,12 @@ const FLYING_COLS: &[Col] = &[
 /// The default `[frame]` edge filter on 1 s of the room at 320x240 against the simulator's
 /// labelled flying pixels.
 fn flying_pixels(seed: u64) -> Row {
-    let mut cfg = config(TrajectoryKind::Figure8, 1.0, seed);
-    cfg.camera.width = 320;
-    cfg.camera.height = 240;
-    let sim = sim(&cfg, "flying pixels");
-    let chain = maploc_cloud::FilterChainParams::default();
-    let mut edge =
-        maploc_cloud::filters::EdgeFilter::new(chain.edge.expect("default has the edge filter"));
-    let (mut flying, mut flying_kept, mut surface, mut surface_kept) = (0usize, 0, 0, 0);
-    let mut out = maploc_geom::PointCloud::new();
-    let mut is_flying = Vec::new();
-    for (f, labels) in sim.sequence.frames.iter().zip(&sim.flying_pixels) {
-        edge.apply(&f.cloud, &mut out);
-        assert_eq!(
-            out.len(),
-            f.cloud.len(),
-            "the edge filter keeps the organization"
-        );
-        is_flying.clear();
-        is_flying.resize(f.cloud.len(), false);
-        for &i in labels {
-            is_flying[i as usize] = true;
-        }
-        for (i, (a, b)) in f.cloud.points.iter().zip(&out.points).enumerate() {
-            if !a.x.is_finite() {
-                continue;
-            }
-            let kept = b.x.is_finite() as usize;
-            if is_flying[i] {
-                flying += 1;
-                flying_kept += kept;
-            } else {
-                surface += 1;
-                surface_kept += kept;
-            }
-        }
-    }
+    let simrun::FlyingPixels {
+        flying,
+        flying_kept,
+        surface,
+        surface_kept,
+    } = simrun::flying_pixels(seed, "flying pixels");
     let pct = |k: usize, n: usize| {
         if n == 0 {
             f64::NAN

@@ -286,39 +286,12 @@ fn default_frame_chain_removes_flying_pixels_and_keeps_surfaces() {
     // keeps >= 95 % of the surface, on two seeds of the room (the corridor has no occlusion
     // edges, so no labels). Its cost against SOR (50, 3) is in maploc-cloud's `filters` bench.
     for seed in [28, 7] {
-        let mut cfg = config(TrajectoryKind::Figure8, 1.0, seed);
-        cfg.camera.width = 320;
-        cfg.camera.height = 240;
-        let sim = simulate(&cfg).unwrap();
-        let chain = maploc_cloud::FilterChainParams::default();
-        let mut edge = maploc_cloud::filters::EdgeFilter::new(
-            chain.edge.expect("default has the edge filter"),
-        );
-        let (mut flying, mut flying_kept, mut surface, mut surface_kept) =
-            (0usize, 0usize, 0usize, 0usize);
-        let mut out = maploc_geom::PointCloud::new();
-        let mut is_flying = Vec::new();
-        for (f, labels) in sim.sequence.frames.iter().zip(&sim.flying_pixels) {
-            edge.apply(&f.cloud, &mut out);
-            is_flying.clear();
-            is_flying.resize(f.cloud.len(), false);
-            for &i in labels {
-                is_flying[i as usize] = true;
-            }
-            for (i, (a, b)) in f.cloud.points.iter().zip(&out.points).enumerate() {
-                if !a.x.is_finite() {
-                    continue;
-                }
-                let kept = b.x.is_finite();
-                if is_flying[i] {
-                    flying += 1;
-                    flying_kept += kept as usize;
-                } else {
-                    surface += 1;
-                    surface_kept += kept as usize;
-                }
-            }
-        }
+        let simrun::FlyingPixels {
+            flying,
+            flying_kept,
+            surface,
+            surface_kept,
+        } = simrun::flying_pixels(seed, "sim_e2e flying pixels");
         let removed = 1.0 - flying_kept as f64 / flying.max(1) as f64;
         let kept = surface_kept as f64 / surface.max(1) as f64;
         println!(

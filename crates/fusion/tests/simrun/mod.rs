@@ -141,3 +141,57 @@ pub fn effective_samples(v: &[f64]) -> f64 {
     }
     n as f64 / (1.0 + 2.0 * sum)
 }
+
+/// What the default `[frame]` edge filter does to 1 s of the room seen at 320x240 against the
+/// simulator's labelled flying pixels.
+pub struct FlyingPixels {
+    pub flying: usize,
+    pub flying_kept: usize,
+    pub surface: usize,
+    pub surface_kept: usize,
+}
+
+pub fn flying_pixels(seed: u64, what: &str) -> FlyingPixels {
+    let mut cfg = config(TrajectoryKind::Figure8, 1.0, seed);
+    cfg.camera.width = 320;
+    cfg.camera.height = 240;
+    let sim = sim(&cfg, what);
+    let chain = maploc_cloud::FilterChainParams::default();
+    let mut edge =
+        maploc_cloud::filters::EdgeFilter::new(chain.edge.expect("default has the edge filter"));
+    let mut c = FlyingPixels {
+        flying: 0,
+        flying_kept: 0,
+        surface: 0,
+        surface_kept: 0,
+    };
+    let mut out = maploc_geom::PointCloud::new();
+    let mut is_flying = Vec::new();
+    for (f, labels) in sim.sequence.frames.iter().zip(&sim.flying_pixels) {
+        edge.apply(&f.cloud, &mut out);
+        assert_eq!(
+            out.len(),
+            f.cloud.len(),
+            "{what}, seed {seed}: the edge filter keeps the organization"
+        );
+        is_flying.clear();
+        is_flying.resize(f.cloud.len(), false);
+        for &i in labels {
+            is_flying[i as usize] = true;
+        }
+        for (i, (a, b)) in f.cloud.points.iter().zip(&out.points).enumerate() {
+            if !a.x.is_finite() {
+                continue;
+            }
+            let kept = b.x.is_finite() as usize;
+            if is_flying[i] {
+                c.flying += 1;
+                c.flying_kept += kept;
+            } else {
+                c.surface += 1;
+                c.surface_kept += kept;
+            }
+        }
+    }
+    c
+}
