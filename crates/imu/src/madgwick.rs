@@ -438,8 +438,13 @@ mod tests {
             for k in 1..=3000 {
                 f.update(&sample_at(k * 4, &r, Vector3::zeros(), true));
             }
-            prop_assert!(f.orientation().angle_to(&r) < 0.2f64.to_radians(),
-                "error {} deg", f.orientation().angle_to(&r).to_degrees());
+            // Madgwick's correction is the *normalized* gradient times beta: a fixed step of
+            // beta * dt (0.11 deg here) every sample, so at rest it settles into a limit cycle
+            // of about that size around the truth (0.19-0.20 deg at roll 168 deg), not onto it.
+            let limit = 3.0 * 0.5 * 0.004;
+            prop_assert!(f.orientation().angle_to(&r) < limit,
+                "error {} deg (limit {} deg)", f.orientation().angle_to(&r).to_degrees(),
+                limit.to_degrees());
         }
     }
 }
