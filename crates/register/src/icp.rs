@@ -395,7 +395,7 @@ impl Icp {
                 return (t, it, StopReason::TooFewCorrespondences);
             }
             let delta = clamp_step(
-                solve_normal_equations(&acc.h, &acc.g, p.update_condition_max),
+                solve_normal_equations(&acc.information(), &acc.g, p.update_condition_max),
                 gate,
             );
             let next = pose::perturb(&t, &delta);
@@ -474,11 +474,12 @@ impl Icp {
                 let n = v3(&map.normals[j]);
                 let r = n.dot(&diff);
                 let jac = plane_jacobian(&v3(&s), &(rt.r.transpose() * n));
-                h += jac * jac.transpose();
+                h.syger(1.0, &jac, &jac, 1.0);
                 plane_count += 1;
                 r2_sum += r * r;
             }
         }
+        h.fill_upper_triangle_with_lower_triangle();
         let residual_variance = if plane_count > 6 {
             r2_sum / (plane_count - 6) as f64
         } else {
@@ -560,6 +561,13 @@ impl Normal {
         }
     }
 
+    /// The accumulated `J^T W J`, both triangles.
+    fn information(&self) -> Matrix6<f64> {
+        let mut h = self.h;
+        h.fill_upper_triangle_with_lower_triangle();
+        h
+    }
+
     /// Drops the accumulated pairs (same pose, gate and kernel).
     fn reset(&mut self) {
         self.h = Matrix6::zeros();
@@ -590,7 +598,8 @@ impl Normal {
     #[inline]
     fn push(&mut self, s: &Vector3<f64>, k: &Vector3<f64>, r: f64, w: f64) {
         let jac = plane_jacobian(s, k);
-        self.h += (w * jac) * jac.transpose();
+        // Lower triangle only (`information` fills the upper one): 21 of the 36 products.
+        self.h.syger(w, &jac, &jac, 1.0);
         self.g += (w * r) * jac;
     }
 
