@@ -59,6 +59,9 @@ pub struct Icp {
     /// Map point matched by each finite source point in the previous full-resolution
     /// iteration ([`NO_LINK`] = none): the next one starts its graph descent there.
     links: Vec<u32>,
+    /// `links` hold the final pose's matches up to a small last step (this call's last
+    /// iteration was at full resolution and moved little): the diagnostics start from them.
+    links_fresh: bool,
     /// Normals of the sample for normal-compatible coarse correspondences.
     source_normals: SourceNormals,
 }
@@ -126,6 +129,7 @@ impl Icp {
             } else {
                 0
             }),
+            links_fresh: false,
             links: Vec::with_capacity(
                 if params.method == Method::PointToPlane && params.search == Search::VoxelLookup {
                     LINKS_RESERVED
@@ -179,6 +183,7 @@ impl Icp {
                 why: "voxel_lookup needs a MapIndex built with a grid (MapIndexParams::grid)",
             });
         }
+        self.links_fresh = false;
         let finite = self.fill_sample(source);
         if finite == 0 {
             return Err(RegisterError::EmptySource {
@@ -332,6 +337,7 @@ impl Icp {
             .max_normal_angle_deg
             .map_or(-1.0, |a| a.to_radians().cos());
         for it in 1..=p.max_iterations {
+            self.links_fresh = false;
             let at_final = gate <= final_gate;
             let point_to_point = p.point_to_point_above_m.is_some_and(|d| gate > d);
             let scale = (p.kernel_scale_ratio * gate).max(p.kernel_min_scale_m);
@@ -405,6 +411,10 @@ impl Icp {
             t = next;
             small_step = Vector3::new(delta[0], delta[1], delta[2]).norm() < WARM_MAX_ROTATION
                 && Vector3::new(delta[3], delta[4], delta[5]).norm() < WARM_MAX_TRANSLATION;
+            self.links_fresh = at_final
+                && p.full_resolution_at_final_gate
+                && p.search == Search::VoxelLookup
+                && small_step;
             let mse = acc.r2_sum / acc.count as f64;
             if at_final {
                 let phi = Vector3::new(delta[0], delta[1], delta[2]);
@@ -455,12 +465,16 @@ impl Icp {
         let mut d2_sum = 0.0;
         let mut plane_count = 0usize;
         let mut r2_sum = 0.0;
-        for pt in source.points.iter().filter(|p| is_finite(p)) {
+        let warm = self.links_fresh && self.links.len() == finite;
+        for (k, pt) in source.points.iter().filter(|p| is_finite(p)).enumerate() {
             let s = [pt.x, pt.y, pt.z];
             let q = rt.apply(&s);
             let qf = f32s(&q);
-            let Some(j) = lookup(map, p.search, &qf).and_then(|j| map.visible(j, &qf, &sensor))
-            else {
+            let nearest = match warm.then(|| self.links[k]) {
+                Some(l) if l != NO_LINK => Some(descend(map, l, &qf) as usize),
+                _ => lookup(map, p.search, &qf),
+            };
+            let Some(j) = nearest.and_then(|j| map.visible(j, &qf, &sensor)) else {
                 continue;
             };
             let diff = q - v3(&map.points[j]);
