@@ -258,7 +258,24 @@ impl MapIndex {
     /// it, or beyond its padding.
     #[inline]
     pub fn nearest_fast(&self, q: &[f32; 3]) -> Option<(usize, f32)> {
-        let (mut j, mut d2) = self.grid.as_ref()?.nearest_of_8(q, &self.points)?;
+        let (j, d2) = self.grid.as_ref()?.nearest_of_8(q, &self.points)?;
+        Some(self.descend_towards(j, d2, q))
+    }
+
+    /// [`Self::nearest_fast`] from the single grid cell's candidate: cheaper, but on a thin
+    /// structure it more often starts (and stays) on the wrong face.
+    #[inline]
+    pub(crate) fn nearest_coarse(&self, q: &[f32; 3]) -> Option<(usize, f32)> {
+        let j = self.grid.as_ref()?.nearest(q)?;
+        let p = self.points[j as usize];
+        let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+        Some(self.descend_towards(j, d2, q))
+    }
+
+    /// Greedy descent on the neighbour graph from map point `j` (at squared distance `d2`
+    /// from `q`): move to a neighbour while one is closer to `q`.
+    #[inline]
+    fn descend_towards(&self, mut j: u32, mut d2: f32, q: &[f32; 3]) -> (usize, f32) {
         // Bounded: each step strictly decreases the distance; 16 steps cover ~16 map spacings.
         for _ in 0..16 {
             let mut moved = false;
@@ -275,7 +292,7 @@ impl MapIndex {
                 break;
             }
         }
-        Some((j as usize, d2))
+        (j as usize, d2)
     }
 
     /// The map point a sensor at `sensor` (MAP) sees nearest to `q`, given `q`'s nearest map

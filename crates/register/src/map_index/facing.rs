@@ -132,7 +132,7 @@ fn blocked(index: &MapIndex, i: usize, n: [f32; 3], sign: f32) -> Option<usize> 
             let hit = (HIT_FRACTION * s).max(spacing).min(MAX_HIT_FRACTION * s);
             let d = sign * s;
             let q = [p[0] + d * n[0], p[1] + d * n[1], p[2] + d * n[2]];
-            let (j, d2) = index.nearest_fast(&q)?;
+            let (j, d2) = index.nearest_coarse(&q)?;
             let m = index.normals[j];
             let cos = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).abs();
             let hit = j != i && d2 < hit * hit && index.normal_ok[j] && cos > PARALLEL_COS;
