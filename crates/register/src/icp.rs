@@ -641,10 +641,11 @@ impl Normal {
         }
     }
 
-    /// [`Normal::add_plane`] with the moved point `q = T s` and its map point `j` given.
+    /// [`Normal::add_plane`] with the moved point `q = T s` and its (visible) map point `j`
+    /// given.
     #[inline]
     fn add_plane_at(&mut self, map: &MapIndex, s: &[f32; 3], q: &Vector3<f64>, j: usize) {
-        if !map.normal_ok[j] || !map.faces(j, &self.sensor) {
+        if !map.normal_ok[j] {
             return;
         }
         let diff = q - v3(&map.points[j]);
