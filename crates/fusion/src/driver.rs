@@ -139,6 +139,19 @@ impl RunResult {
             .filter(|e| e.state == TrackingState::Lost)
             .count()
     }
+
+    /// After `from` (e.g. a kidnap): the stamp of the first LOST estimate, and of the first
+    /// TRACKING one after it (`None` for what never happened).
+    pub fn lost_then_tracking(&self, from: MonoTime) -> (Option<MonoTime>, Option<MonoTime>) {
+        let mut after = self.estimates.iter().filter(|e| e.t >= from);
+        let lost = after.find(|e| e.state == TrackingState::Lost).map(|e| e.t);
+        let back = lost.and_then(|_| {
+            after
+                .find(|e| e.state == TrackingState::Tracking)
+                .map(|e| e.t)
+        });
+        (lost, back)
+    }
 }
 
 struct InFlight {
@@ -314,5 +327,54 @@ fn log(f: &InFlight, v: Verdict, state: TrackingState) -> FrameLog {
             (w.transpose() * m.covariance * w)[(0, 0)].max(0.0).sqrt()
         }),
         processing_ms: f.processing_ns as f64 * 1e-6,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use maploc_geom::{Covariance6, Pose};
+    use nalgebra::Vector3;
+
+    fn run_with_states(states: &[TrackingState]) -> RunResult {
+        RunResult {
+            estimates: states
+                .iter()
+                .enumerate()
+                .map(|(i, &state)| PoseEstimate {
+                    t: MonoTime::from_millis_f64(i as f64),
+                    t_map_imu: Pose::identity(),
+                    velocity_map: Vector3::zeros(),
+                    covariance: Covariance6::identity(),
+                    state,
+                    quality: 1.0,
+                })
+                .collect(),
+            frames: Vec::new(),
+            frames_total: 0,
+            frames_dropped: 0,
+            seconds_tracking: 0.0,
+            seconds_degraded: 0.0,
+            seconds_lost: 0.0,
+            stats: FixStats::default(),
+            timings: Timings::default(),
+        }
+    }
+
+    #[test]
+    fn lost_then_tracking_after_a_time() {
+        use TrackingState::*;
+        let ms = MonoTime::from_millis_f64;
+        // LOST at 1 ms is before `from`; the one counted is at 4 ms, TRACKING again at 6 ms.
+        let r = run_with_states(&[Tracking, Lost, Tracking, Tracking, Lost, Degraded, Tracking]);
+        assert_eq!(
+            r.lost_then_tracking(ms(2.0)),
+            (Some(ms(4.0)), Some(ms(6.0)))
+        );
+        // Never back, and never lost.
+        let r = run_with_states(&[Tracking, Lost, Lost]);
+        assert_eq!(r.lost_then_tracking(ms(0.0)), (Some(ms(1.0)), None));
+        let r = run_with_states(&[Tracking, Degraded, Tracking]);
+        assert_eq!(r.lost_then_tracking(ms(0.0)), (None, None));
     }
 }

@@ -160,21 +160,9 @@ fn kidnap_goes_lost_then_reacquires_within_a_second() {
     };
     let seq = sequence(&f, 6.0, 250.0, 30.0, &Noise::default(), 7);
     let r = run(&params(Mode::Eskf), &seq, FakeIcp::new(f, 8), 0.0);
-    let after: Vec<_> = r
-        .estimates
-        .iter()
-        .filter(|e| e.t.as_secs_f64() >= jump_at)
-        .collect();
-    let lost_at = after
-        .iter()
-        .find(|e| e.state == TrackingState::Lost)
-        .expect("goes LOST")
-        .t;
-    let back = after
-        .iter()
-        .find(|e| e.t > lost_at && e.state == TrackingState::Tracking)
-        .expect("TRACKING again")
-        .t;
+    let (lost, back) = r.lost_then_tracking(maploc_geom::MonoTime::from_secs_f64(jump_at));
+    lost.expect("goes LOST");
+    let back = back.expect("TRACKING again");
     assert!(
         back.as_secs_f64() - jump_at < 1.0,
         "back at {}",

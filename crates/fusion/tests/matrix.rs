@@ -28,7 +28,7 @@ use simrun::{config, errors, eskf, mean_nees, per_sample_errors, run, sim};
 use maploc_fusion::driver::{FrameLog, RunResult};
 use maploc_fusion::{LocalizerParams, Mode, TrackingState};
 use maploc_geom::pose::{pose_distance, right_difference};
-use maploc_sim::{OriginError, SceneKind, SimOutput, TrajectoryKind};
+use maploc_sim::{SceneKind, SimOutput, TrajectoryKind};
 use nalgebra::Vector6;
 
 // ---------------------------------------------------------------------------------------
@@ -223,29 +223,16 @@ const KIDNAP_COLS: &[Col] = &[
 /// then the ATE from 0.5 s after re-acquisition on ("never" = infinite).
 fn kidnap(seed: u64) -> Row {
     let what = "kidnap";
-    let mut cfg = config(TrajectoryKind::Figure8, 3.2, seed);
-    cfg.kidnap = Some(maploc_sim::Kidnap {
-        t_s: 1.5,
-        ..Default::default()
-    });
+    let cfg = simrun::kidnap_config(seed);
     let sim = sim(&cfg, what);
     let k = sim
         .kidnap
         .as_ref()
         .unwrap_or_else(|| panic!("{what}, seed {seed}: no jump injected"));
     let r = run(&sim, &eskf(&cfg), 0.0, what);
-    let after: Vec<_> = r.estimates.iter().filter(|e| e.t >= k.t).collect();
-    let lost = after.iter().find(|e| e.state == TrackingState::Lost);
-    let back = lost.and_then(|l| {
-        after
-            .iter()
-            .find(|e| e.t > l.t && e.state == TrackingState::Tracking)
-    });
-    let since =
-        |e: Option<&&maploc_fusion::PoseEstimate>| e.map_or(f64::INFINITY, |e| e.t.secs_since(k.t));
-    let ate_after = back.map_or(f64::INFINITY, |b| {
-        errors(&r, &sim, b.t.as_secs_f64() + 0.5).0
-    });
+    let (lost, back) = r.lost_then_tracking(k.t);
+    let since = |t: Option<maploc_geom::MonoTime>| t.map_or(f64::INFINITY, |t| t.secs_since(k.t));
+    let ate_after = back.map_or(f64::INFINITY, |b| errors(&r, &sim, b.as_secs_f64() + 0.5).0);
     Row {
         values: vec![
             k.translation_m,
@@ -277,15 +264,8 @@ const CONVERGED_DEG: f64 = 1.0;
 /// 1 deg of the truth ("never" when the last one is not), and the errors after 1 s.
 fn wrong_origin(seed: u64) -> Row {
     let what = "wrong origin";
-    let mut cfg = config(TrajectoryKind::Figure8, 2.0, seed);
-    cfg.origin_error = Some(OriginError {
-        translation_m: 0.3,
-        rotation_deg: 20.0,
-    });
+    let (cfg, p) = simrun::wrong_origin_case(seed);
     let sim = sim(&cfg, what);
-    let mut p = eskf(&cfg);
-    p.eskf.initial_sigma_position = 0.3;
-    p.eskf.initial_sigma_rotation = 20f64.to_radians();
     let r = run(&sim, &p, 0.0, what);
     let errs = per_sample_errors(&r, &sim);
     let t0 = errs.first().map_or(0.0, |e| e.0);

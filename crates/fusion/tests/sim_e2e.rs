@@ -8,7 +8,7 @@ use simrun::{config, effective_samples, errors, eskf, mean_nees};
 use maploc_fusion::driver::RunResult;
 use maploc_fusion::{LocalizerParams, Mode, TrackingState};
 use maploc_geom::pose::right_difference;
-use maploc_sim::{simulate, OriginError, SceneKind, SimOutput, TrajectoryKind};
+use maploc_sim::{simulate, SceneKind, SimOutput, TrajectoryKind};
 
 /// A run of the localizer in this file (failures name the file's case as "sim_e2e").
 fn run(sim: &SimOutput, p: &LocalizerParams, latency_s: f64) -> RunResult {
@@ -147,26 +147,14 @@ fn delayed_fixes_100_and_300_ms() {
 
 #[test]
 fn kidnap_goes_lost_and_reacquires_within_a_second() {
-    let mut cfg = config(TrajectoryKind::Figure8, 3.2, 24);
-    cfg.kidnap = Some(maploc_sim::Kidnap {
-        t_s: 1.5,
-        ..Default::default()
-    });
+    let cfg = simrun::kidnap_config(24);
     let sim = simulate(&cfg).unwrap();
     let k = sim.kidnap.as_ref().expect("kidnap injected");
     assert!(k.translation_m >= 0.5 || k.rotation_rad >= 30f64.to_radians());
     let r = run(&sim, &eskf(&cfg), 0.0);
-    let after: Vec<_> = r.estimates.iter().filter(|e| e.t >= k.t).collect();
-    let lost = after
-        .iter()
-        .find(|e| e.state == TrackingState::Lost)
-        .expect("goes LOST")
-        .t;
-    let back = after
-        .iter()
-        .find(|e| e.t > lost && e.state == TrackingState::Tracking)
-        .expect("TRACKING again")
-        .t;
+    let (lost, back) = r.lost_then_tracking(k.t);
+    let lost = lost.expect("goes LOST");
+    let back = back.expect("TRACKING again");
     let dt = back.secs_since(k.t);
     let (ate, _) = errors(&r, &sim, back.as_secs_f64() + 0.5);
     println!(
@@ -180,15 +168,8 @@ fn kidnap_goes_lost_and_reacquires_within_a_second() {
 
 #[test]
 fn wrong_origin_30_cm_20_deg_converges_within_a_second() {
-    let mut cfg = config(TrajectoryKind::Figure8, 2.0, 25);
-    cfg.origin_error = Some(OriginError {
-        translation_m: 0.3,
-        rotation_deg: 20.0,
-    });
+    let (cfg, p) = simrun::wrong_origin_case(25);
     let sim = simulate(&cfg).unwrap();
-    let mut p = eskf(&cfg);
-    p.eskf.initial_sigma_position = 0.3;
-    p.eskf.initial_sigma_rotation = 20f64.to_radians();
     let r = run(&sim, &p, 0.0);
     let (ate, rot) = errors(&r, &sim, 1.0);
     println!(

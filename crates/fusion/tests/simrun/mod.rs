@@ -195,3 +195,28 @@ pub fn flying_pixels(seed: u64, what: &str) -> FlyingPixels {
     }
     c
 }
+
+/// The kidnap case: a jump of at least 0.5 m / 30 deg injected at 1.5 s of a 3.2 s
+/// figure-eight.
+pub fn kidnap_config(seed: u64) -> SimConfig {
+    let mut cfg = config(TrajectoryKind::Figure8, 3.2, seed);
+    cfg.kidnap = Some(maploc_sim::Kidnap {
+        t_s: 1.5,
+        ..Default::default()
+    });
+    cfg
+}
+
+/// The wrong-origin case: a 2 s figure-eight whose origin is 30 cm / 20 deg off, and the
+/// ESKF started under a matching initial covariance (so it acquires by multi-start).
+pub fn wrong_origin_case(seed: u64) -> (SimConfig, LocalizerParams) {
+    let mut cfg = config(TrajectoryKind::Figure8, 2.0, seed);
+    cfg.origin_error = Some(OriginError {
+        translation_m: 0.3,
+        rotation_deg: 20.0,
+    });
+    let mut p = eskf(&cfg);
+    p.eskf.initial_sigma_position = 0.3;
+    p.eskf.initial_sigma_rotation = 20f64.to_radians();
+    (cfg, p)
+}
