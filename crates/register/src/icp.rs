@@ -364,7 +364,7 @@ impl Icp {
                     let q = acc.rt.apply(&s);
                     let qf = f32s(&q);
                     let j = match (warm, self.links.get(k).copied()) {
-                        (true, Some(l)) if l != NO_LINK => Some(descend(map, l, &qf) as usize),
+                        (true, Some(l)) if l != NO_LINK => Some(map.descend(l, &qf, |_| true).0),
                         _ => lookup(map, p.search, &qf),
                     }
                     .and_then(|j| map.visible(j, &qf, &acc.sensor));
@@ -471,7 +471,7 @@ impl Icp {
             let q = rt.apply(&s);
             let qf = f32s(&q);
             let nearest = match warm.then(|| self.links[k]) {
-                Some(l) if l != NO_LINK => Some(descend(map, l, &qf) as usize),
+                Some(l) if l != NO_LINK => Some(map.descend(l, &qf, |_| true).0),
                 _ => lookup(map, p.search, &qf),
             };
             let Some(j) = nearest.and_then(|j| map.visible(j, &qf, &sensor)) else {
@@ -686,29 +686,6 @@ impl Normal {
         self.count += 1;
         self.r2_sum += d2;
     }
-}
-
-/// Greedy descent on the map's neighbour graph from map point `j` towards `q` (as
-/// [`MapIndex::nearest_fast`] does after its grid lookup): bounded, each step strictly closer.
-#[inline]
-fn descend(map: &MapIndex, mut j: u32, q: &[f32; 3]) -> u32 {
-    let d = |p: &[f32; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-    let mut d2 = d(&map.points[j as usize]);
-    for _ in 0..16 {
-        let mut moved = false;
-        for &n in &map.graph[j as usize] {
-            let dn = d(&map.points[n as usize]);
-            if dn < d2 {
-                d2 = dn;
-                j = n;
-                moved = true;
-            }
-        }
-        if !moved {
-            break;
-        }
-    }
-    j
 }
 
 /// Largest step (rad, m) after which the next iteration may start each point's

@@ -258,8 +258,8 @@ impl MapIndex {
     /// it, or beyond its padding.
     #[inline]
     pub fn nearest_fast(&self, q: &[f32; 3]) -> Option<(usize, f32)> {
-        let (j, d2) = self.grid.as_ref()?.nearest_of_8(q, &self.points)?;
-        Some(self.descend_towards(j, d2, q))
+        let (j, _) = self.grid.as_ref()?.nearest_of_8(q, &self.points)?;
+        Some(self.descend(j, q, |_| true))
     }
 
     /// [`Self::nearest_fast`] from the single grid cell's candidate: cheaper, but on a thin
@@ -267,23 +267,28 @@ impl MapIndex {
     #[inline]
     pub(crate) fn nearest_coarse(&self, q: &[f32; 3]) -> Option<(usize, f32)> {
         let j = self.grid.as_ref()?.nearest(q)?;
-        let p = self.points[j as usize];
-        let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-        Some(self.descend_towards(j, d2, q))
+        Some(self.descend(j, q, |_| true))
     }
 
-    /// Greedy descent on the neighbour graph from map point `j` (at squared distance `d2`
-    /// from `q`): move to a neighbour while one is closer to `q`.
+    /// Greedy descent on the neighbour graph from map point `j` towards `q`: move to a
+    /// neighbour that `accept`s while one is closer. (index, squared distance.) Bounded:
+    /// each step strictly decreases the distance; 16 steps cover ~16 map spacings.
     #[inline]
-    fn descend_towards(&self, mut j: u32, mut d2: f32, q: &[f32; 3]) -> (usize, f32) {
-        // Bounded: each step strictly decreases the distance; 16 steps cover ~16 map spacings.
+    pub(crate) fn descend(
+        &self,
+        mut j: u32,
+        q: &[f32; 3],
+        accept: impl Fn(usize) -> bool,
+    ) -> (usize, f32) {
+        let d =
+            |p: &[f32; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+        let mut d2 = d(&self.points[j as usize]);
         for _ in 0..16 {
             let mut moved = false;
             for &n in &self.graph[j as usize] {
-                let p = self.points[n as usize];
-                let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                if d < d2 {
-                    d2 = d;
+                let dn = d(&self.points[n as usize]);
+                if dn < d2 && accept(n as usize) {
+                    d2 = dn;
                     j = n;
                     moved = true;
                 }
@@ -305,28 +310,11 @@ impl MapIndex {
         if self.faces(j, sensor) {
             return Some(j);
         }
-        let mut k = self.partner[j];
+        let k = self.partner[j];
         if k == facing::NO_PARTNER || !self.faces(k as usize, sensor) {
             return None;
         }
-        let d =
-            |p: &[f32; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-        let mut d2 = d(&self.points[k as usize]);
-        for _ in 0..16 {
-            let mut moved = false;
-            for &n in &self.graph[k as usize] {
-                let dn = d(&self.points[n as usize]);
-                if dn < d2 && self.faces(n as usize, sensor) {
-                    d2 = dn;
-                    k = n;
-                    moved = true;
-                }
-            }
-            if !moved {
-                break;
-            }
-        }
-        Some(k as usize)
+        Some(self.descend(k, q, |n| self.faces(n, sensor)).0)
     }
 
     /// Exact nearest map point: (index, squared distance).
