@@ -120,6 +120,20 @@ pub struct RunResult {
     pub seconds_lost: f64,
     pub stats: FixStats,
     pub timings: Timings,
+    /// The ESKF's bias and gravity estimates after the last sample (`None` in thesis mode).
+    pub final_state: Option<FinalState>,
+}
+
+/// What the ESKF learnt about the IMU by the end of a run: biases to carry into a
+/// calibration, and gravity in MAP (the map's tilt).
+#[derive(Copy, Clone, Debug, PartialEq, Serialize)]
+pub struct FinalState {
+    /// Accelerometer bias, IMU axes, m/s^2.
+    pub accel_bias: [f64; 3],
+    /// Gyro bias, IMU axes, rad/s.
+    pub gyro_bias: [f64; 3],
+    /// Gravity in MAP, m/s^2.
+    pub gravity_map: [f64; 3],
 }
 
 impl RunResult {
@@ -183,6 +197,7 @@ pub fn run<F: FrameFilter, R: Registrar>(
         seconds_lost: 0.0,
         stats: FixStats::default(),
         timings: Timings::default(),
+        final_state: None,
     };
     let mut next = 0usize;
     let mut busy: std::collections::VecDeque<InFlight> =
@@ -260,6 +275,11 @@ pub fn run<F: FrameFilter, R: Registrar>(
     // Frames still in flight or waiting when the IMU stream ended never reached the output.
     out.frames_dropped += busy.len() + slot.is_some() as usize + (order.len() - next);
     out.stats = loc.imu.stats().clone();
+    out.final_state = loc.imu.nominal().map(|x| FinalState {
+        accel_bias: x.ba.into(),
+        gyro_bias: x.bg.into(),
+        gravity_map: x.g.into(),
+    });
     out
 }
 
@@ -358,6 +378,7 @@ mod tests {
             seconds_lost: 0.0,
             stats: FixStats::default(),
             timings: Timings::default(),
+            final_state: None,
         }
     }
 

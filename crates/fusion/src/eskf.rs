@@ -214,8 +214,25 @@ pub fn correct(model: &Model, f: &mut Filter, inn: &Innovation, r: &Covariance6)
     f.x.g = f.x.g.normalize() * model.g_norm;
     let ikh = Cov15::identity() - k * h;
     let pn = ikh * f.p * ikh.transpose() + k * r * k.transpose();
-    f.p = (pn + pn.transpose()) * 0.5;
+    f.p = project_gravity(&((pn + pn.transpose()) * 0.5), &f.x.g);
     true
+}
+
+/// Removes the gravity magnitude from the covariance: `P <- G P G^T` with `G` the identity
+/// but `I - u u^T` on the gravity block (`u` along gravity). The magnitude is fixed (the
+/// renormalization after each update throws a radial correction away), so a covariance that
+/// kept a radial variance would let fixes "correct" a vertical acceleration error through
+/// gravity, discard it, and still believe it corrected: the vertical estimate then drifts
+/// with an overconfident covariance instead of moving the accelerometer bias.
+fn project_gravity(p: &Cov15, g: &Vector3<f64>) -> Cov15 {
+    let u = g.normalize();
+    let pi = Matrix3::identity() - u * u.transpose();
+    let mut a = *p;
+    let rows = pi * p.fixed_rows::<3>(GRAV);
+    a.fixed_rows_mut::<3>(GRAV).copy_from(&rows);
+    let cols = a.fixed_columns::<3>(GRAV) * pi;
+    a.fixed_columns_mut::<3>(GRAV).copy_from(&cols);
+    a
 }
 
 fn inject(x: &mut Nominal, dx: &SMatrix<f64, N, 1>) {
@@ -289,7 +306,7 @@ pub fn initial_covariance(
     c.fixed_view_mut::<3, 3>(GRAV, ROT).copy_from(&(j * prr));
     c.fixed_view_mut::<3, 3>(ROT, GRAV)
         .copy_from(&(prr * j.transpose()));
-    c
+    project_gravity(&c, &(origin_rot * rest_force))
 }
 
 #[cfg(test)]
@@ -405,6 +422,37 @@ mod tests {
         let (dt, dr) = maploc_geom::pose::pose_distance(&f.x.pose(), &meas);
         assert!(dt < 1e-4 && dr < 1e-3, "{dt} {dr}");
         assert!(f.p[(POS, POS)] < 1e-8);
+    }
+
+    #[test]
+    fn gravity_magnitude_has_no_variance_and_a_vertical_error_goes_into_the_bias() {
+        // The accelerometer reads 5 mm/s^2 more than the filter's gravity magnitude (local
+        // gravity 9.815 vs 9.81); fixes at 30 Hz say the rig stays put. The error must end in
+        // the z bias. A covariance that kept a radial gravity variance sent part of every
+        // correction into the magnitude, which is then renormalized away: the height drifted
+        // while the filter believed it had corrected.
+        let (model, mut f) = filter_at_rest();
+        let m = ImuInput {
+            accel: Vector3::new(0.0, 0.0, 9.815),
+            gyro: Vector3::zeros(),
+        };
+        let r = Covariance6::from_diagonal(&Vector6::new(1e-6, 1e-6, 1e-6, 4e-6, 4e-6, 4e-6));
+        let mut worst_late = 0.0f64;
+        for k in 1..=2500 {
+            let t = MonoTime::from_millis_f64(4.0 * k as f64);
+            model.propagate_to(&mut f, &m, t);
+            if k % 8 == 0 {
+                let inn = innovation(&f, &Pose::identity(), &r).unwrap();
+                assert!(correct(&model, &mut f, &inn, &r));
+            }
+            let g_radial = f.p.fixed_view::<3, 3>(GRAV, GRAV)[(2, 2)];
+            assert!(g_radial.abs() < 1e-18, "radial gravity variance {g_radial}");
+            if k > 1250 {
+                worst_late = worst_late.max(f.x.p.z.abs());
+            }
+        }
+        assert!((f.x.ba.z - 0.005).abs() < 5e-4, "z bias {}", f.x.ba.z);
+        assert!(worst_late < 2e-4, "height {worst_late} m in the last 5 s");
     }
 
     #[test]

@@ -199,6 +199,14 @@ impl ImuSide {
         self.gravity_map
     }
 
+    /// The ESKF's current nominal state (biases, gravity estimate); `None` in thesis mode.
+    pub fn nominal(&self) -> Option<eskf::Nominal> {
+        match &self.est {
+            Estimator::Eskf(e) => Some(e.f.x),
+            Estimator::Thesis(_) => None,
+        }
+    }
+
     pub fn state(&self) -> TrackingState {
         self.state
     }

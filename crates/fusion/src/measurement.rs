@@ -128,11 +128,11 @@ mod tests {
             .abs()
                 < 1e-12
         );
-        // Ratio 5e3 but sigma sqrt(10 / 2e6) = 2.2 mm: pinned, not degenerate.
+        // Ratio 5e3 but sigma sqrt(3 / 2e6) = 1.2 mm: pinned, not degenerate.
         let mut info = Matrix6::identity() * 1e10;
         info[(4, 4)] = 2.0e6;
         assert_eq!(measurement(&reg(info), &p).degenerate_dims, 0);
-        // Ratio 1e4 and sigma sqrt(10 / 1e5) = 1 cm: degenerate.
+        // Ratio 1e4 and sigma sqrt(3 / 1e5) = 5.5 mm: degenerate.
         let mut info2 = Matrix6::identity() * 1e9;
         info2[(4, 4)] = 1.0e5;
         assert_eq!(measurement(&reg(info2), &p).degenerate_dims, 1);

@@ -189,12 +189,11 @@ pub const MAX_FILTER_SIZE: usize = 50;
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MeasurementParams {
-    /// Multiplies the registration covariance (raw (J^T J)^-1 * s^2 is far too confident:
+    /// Multiplies the registration covariance (raw (J^T J)^-1 * s^2 is too confident:
     /// residuals are correlated and the map itself is noisy). With the floors below, the
-    /// default is calibrated against the simulator's registration errors (ICP from the truth
-    /// and from 1.5 cm / 0.3 deg off: translation fix NEES 0.5-1.3 per fix, i.e. still
-    /// conservative per fix, because consecutive fixes share the map's errors) and gives
-    /// position NEES inside the 95 % band on the figure-eight and the aggressive flight.
+    /// default is calibrated on the simulator's full matrix (four trajectories x five seeds,
+    /// noise densities 2x off): position NEES inside its 95 % band on 18 of the 20 flights,
+    /// one over- and one under-confident.
     pub covariance_inflation: f64,
     /// Floor 1-sigma added to every fix: rotation (rad) and translation (m).
     pub floor_sigma_rotation: f64,
@@ -202,7 +201,7 @@ pub struct MeasurementParams {
     /// A direction is degenerate when the geometry is weak along it relative to its
     /// strongest direction (information ratio above `degenerate_condition`, rotation scaled
     /// by `degeneracy_lever_m` into metres) AND its 1-sigma after inflation exceeds
-    /// `degenerate_sigma_m`. Relative, because the absolute information also scales with
+    /// `degenerate_sigma_m` (3 mm: twice the translation floor). Relative, because the absolute information also scales with
     /// the point count and the range: on the simulator the furnished room's worst frames
     /// reach a ratio of ~2e3 while a corridor's axis sits at ~8e3, yet their weakest absolute
     /// eigenvalues overlap. The absolute floor keeps a direction pinned to a few mm TRACKING.
@@ -228,11 +227,11 @@ pub struct MeasurementParams {
 impl Default for MeasurementParams {
     fn default() -> Self {
         MeasurementParams {
-            covariance_inflation: 10.0,
+            covariance_inflation: 3.0,
             floor_sigma_rotation: 0.175f64.to_radians(),
-            floor_sigma_translation: 0.00275,
+            floor_sigma_translation: 0.0015,
             degenerate_condition: 4.0e3,
-            degenerate_sigma_m: 0.005,
+            degenerate_sigma_m: 0.003,
             degeneracy_lever_m: 1.0,
             degenerate_variance: 1.0e4,
             adaptive: false,

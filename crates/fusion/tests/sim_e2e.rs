@@ -96,6 +96,36 @@ fn aggressive_on_tilted_map() {
 }
 
 #[test]
+fn long_flight_tracks_as_well_as_the_fixes_and_learns_the_biases() {
+    // ICP from the true pose is within ~1 mm on every frame of this flight, so the estimate
+    // must be too. A filter that let fixes act on gravity's fixed magnitude drifted up to
+    // 9 mm in height here (ATE 0.55 cm, 0.42 cm even with exact sensors) with a 1.5 mm sigma.
+    let cfg = config(TrajectoryKind::Figure8, 8.0, 23);
+    let sim = simulate(&cfg).unwrap();
+    let r = run(&sim, &eskf(&cfg), 0.0);
+    let (ate, rot) = errors(&r, &sim, 1.0);
+    let s = r.final_state.expect("the ESKF reports its final state");
+    let truth = sim.true_biases.last().unwrap();
+    let ba_err = (nalgebra::Vector3::from(s.accel_bias) - truth.accel).norm();
+    let bg_err = (nalgebra::Vector3::from(s.gyro_bias) - truth.gyro).norm();
+    let g_err = (nalgebra::Vector3::from(s.gravity_map) - sim.gravity_map).norm();
+    println!(
+        "Figure8 8 s: ATE from 1 s {:.3} cm, rotation {rot:.3} deg; final errors: accel bias \
+         {ba_err:.4} m/s^2 (of {:.3}), gyro bias {:.4} deg/s (of {:.3}), gravity {g_err:.4} m/s^2",
+        ate * 100.0,
+        truth.accel.norm(),
+        bg_err.to_degrees(),
+        truth.gyro.norm().to_degrees()
+    );
+    assert_eq!(r.frames_accepted(), r.frames_total);
+    assert!(ate < 0.0015, "ATE {ate}");
+    // The z bias also holds the simulator's 9.81 vs the configured 9.80665 m/s^2.
+    assert!(ba_err < 0.01, "accel bias error {ba_err}");
+    assert!(bg_err < 0.02f64.to_radians(), "gyro bias error {bg_err}");
+    assert!(g_err < 0.01, "gravity error {g_err}");
+}
+
+#[test]
 fn delayed_fixes_100_and_300_ms() {
     let cfg = config(TrajectoryKind::Figure8, 3.0, 23);
     let sim = simulate(&cfg).unwrap();
@@ -128,14 +158,15 @@ fn delayed_fixes_100_and_300_ms() {
         lat[1] * 100.0,
         an * 100.0
     );
-    // Requirement: within 10 % of zero latency at 100 and 300 ms. Not met (0.14 / 0.24 /
-    // 0.61 cm on this seed), and not by the delay handling, which is exact (localizer_doubles:
+    // Requirement: within 10 % of zero latency at 100 and 300 ms. Not met (0.10 / 0.19 /
+    // 0.55 cm on this seed), and not by the delay handling, which is exact (localizer_doubles:
     // a_late_fix_gives_the_same_state_at_its_capture_time_as_a_prompt_one): the written
     // estimate is causal, so at latency L every estimate is an IMU prediction L to L + 33 ms
-    // past its last fix. The filter's own position sigma grows by the same factors (1.47x at
-    // 100 ms, 3.2x at 300 ms on seeds 1, 2, 23) as the ATE (1.2-1.8x, 2.2-4.5x); tighter ICP
-    // convergence changes nothing. At millimetre ATE no IMU of this class predicts 300 ms to
-    // within 10 %. These bounds catch regressions.
+    // past its last fix. The filter's own mean position sigma grows by about the same factors
+    // (1.5x at 100 ms, 3.6x at 300 ms) as the ATE. In a 3 s flight the accelerometer bias
+    // along the horizontal is not yet separable from the map's tilt (that needs yaw), so the
+    // prediction carries ~0.05 m/s^2: ~2 mm after 300 ms, against a 1 mm ATE. These bounds
+    // catch regressions.
     assert!(lat[0] <= a0 * 1.8 + 0.0005, "100 ms: {} vs {a0}", lat[0]);
     assert!(lat[1] <= 0.01, "300 ms: {}", lat[1]);
     assert!(

@@ -282,8 +282,10 @@ impl Registrar for FakeIcp {
             correspondences: 1000,
             inlier_ratio: ratio,
             inlier_rmse: rmse,
-            // Raw information 40x over-confident, as real ICP's is (the default inflation).
-            information: info * 40.0,
+            // Raw information over-confident by the default inflation, as real ICP's is: the
+            // localizer's inflated fix covariance is then the true one (plus its floor).
+            information: info
+                * maploc_fusion::params::MeasurementParams::default().covariance_inflation,
             covariance: cov,
         })
     }

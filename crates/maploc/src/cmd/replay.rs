@@ -191,6 +191,15 @@ pub fn print_summary(r: &RunResult) {
         "time in state: TRACKING {:.2} s, DEGRADED {:.2} s, LOST {:.2} s",
         r.seconds_tracking, r.seconds_degraded, r.seconds_lost
     );
+    if let Some(s) = &r.final_state {
+        let [ax, ay, az] = s.accel_bias;
+        let [gx, gy, gz] = s.gyro_bias.map(f64::to_degrees);
+        let [mx, my, mz] = s.gravity_map;
+        println!(
+            "ESKF at the end: accel bias [{ax:.4}, {ay:.4}, {az:.4}] m/s^2, gyro bias \
+             [{gx:.4}, {gy:.4}, {gz:.4}] deg/s (IMU axes), gravity in MAP [{mx:.4}, {my:.4}, {mz:.4}] m/s^2"
+        );
+    }
 }
 
 /// ATE (m, no alignment) and rotation RMSE (deg) against ground truth.
