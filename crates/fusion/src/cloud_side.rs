@@ -237,7 +237,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         let mut best: Option<(f64, Registration)> = None;
         for i in 0..self.ranked.len().min(ra.refine_best.max(1)) {
             let guess = self.ranked[i].1.transform;
-            if let Ok(r) = self.registrar.align(&self.source, &guess, Effort::Full) {
+            if let Ok(r) = self.registrar.align(&self.source, &guess, Effort::Refine) {
                 if r.converged && best.as_ref().is_none_or(|b| score(&r) > b.0) {
                     best = Some((score(&r), r));
                 }

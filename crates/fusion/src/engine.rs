@@ -14,23 +14,30 @@ impl FrameFilter for FilterChain {
     }
 }
 
-/// ICP against a map index built once. The coarse engine (multi-start ranking) runs few
-/// iterations on the already subsampled source.
+/// ICP against a map index built once. Multi-start acquisition is its own set of restarts,
+/// so its engines run without the ICP's poor-fit rescue: the coarse one (ranking starts) runs
+/// few iterations on the already subsampled source, the refine one full iterations.
 pub struct IcpRegistrar {
     map: MapIndex,
     full: Icp,
+    refine: Icp,
     coarse: Icp,
 }
 
 impl IcpRegistrar {
     pub fn new(map: MapIndex, params: IcpParams) -> Result<Self, RegisterError> {
+        let refine = IcpParams {
+            rescue: None,
+            ..params
+        };
         let coarse = IcpParams {
             max_iterations: params.max_iterations.min(8),
-            ..params
+            ..refine
         };
         Ok(IcpRegistrar {
             map,
             full: Icp::new(params)?,
+            refine: Icp::new(refine)?,
             coarse: Icp::new(coarse)?,
         })
     }
@@ -49,6 +56,7 @@ impl Registrar for IcpRegistrar {
     ) -> Result<Registration, String> {
         let icp = match effort {
             Effort::Full => &mut self.full,
+            Effort::Refine => &mut self.refine,
             Effort::Coarse => &mut self.coarse,
         };
         let r = icp

@@ -11,8 +11,10 @@ use maploc_geom::{Covariance6, PointCloud, Pose};
 /// How hard to try: multi-start runs a cheap coarse pass from many guesses, then refines.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum Effort {
-    /// Full registration with the configured parameters.
+    /// Full registration with the configured parameters (tracking).
     Full,
+    /// Full iterations from a start that multi-start already chose: no restarts of its own.
+    Refine,
     /// Few iterations on a subsampled source, to rank starts.
     Coarse,
 }

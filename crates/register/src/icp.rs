@@ -204,9 +204,64 @@ impl Icp {
                 self.params.source_normal_radius_m as f32,
             );
         }
+        let mut best = self.attempt(map, source, finite, &initial)?;
+        let Some(rescue) = self.params.rescue else {
+            return Ok(best);
+        };
+        let d = rescue.translation_m;
+        let a = rescue.rotation_deg.to_radians();
+        // Only a run that slid away from its start (half the restart offsets or more) can
+        // have fallen into a neighbouring minimum; a poor fit that stayed put is a map that
+        // does not cover the frame (moved furniture), which restarts cannot mend.
+        let (moved_t, moved_r) = pose_distance(&initial, &best.transform);
+        let slid = moved_t >= 0.5 * d || moved_r >= 0.5 * a;
+        let settled_well = |r: &RegistrationResult| {
+            r.stop.is_converged() && r.inlier_ratio >= rescue.confirm_below
+        };
+        if !slid || !(best.stop == StopReason::PoorFit || best.stop.is_converged()) {
+            return Ok(best);
+        }
+        if settled_well(&best) {
+            return Ok(best);
+        }
+        for k in 0..12 {
+            let axis = k % 3;
+            let sign = if (k / 3) % 2 == 0 { 1.0 } else { -1.0 };
+            let mut delta = Vector6::zeros();
+            if k < 6 {
+                delta[3 + axis] = sign * d;
+            } else {
+                delta[axis] = sign * a;
+            }
+            let start = initial * pose::exp(&delta);
+            let mut r = self.attempt(map, source, finite, &start)?;
+            r.starts = best.starts + 1;
+            // Converged beats poor fit; then the larger share of the frame explained.
+            let rank = |r: &RegistrationResult| (r.stop.is_converged(), r.inlier_ratio);
+            if rank(&r) > rank(&best) {
+                best = r;
+            } else {
+                best.starts = r.starts;
+            }
+            if settled_well(&best) {
+                break;
+            }
+        }
+        Ok(best)
+    }
+
+    /// One run from `initial` and the diagnostics of where it ended.
+    fn attempt(
+        &mut self,
+        map: &MapIndex,
+        source: &PointCloud,
+        finite: usize,
+        initial: &Pose,
+    ) -> Result<RegistrationResult, RegisterError> {
+        self.links_fresh = false;
         let (transform, iterations, stop) = match self.params.method {
-            Method::PointToPoint => self.run_point_to_point(map, &initial)?,
-            Method::PointToPlane => self.run_point_to_plane(map, source, &initial),
+            Method::PointToPoint => self.run_point_to_point(map, initial)?,
+            Method::PointToPlane => self.run_point_to_plane(map, source, initial),
         };
         Ok(self.evaluate(map, source, finite, transform, iterations, stop))
     }
@@ -514,6 +569,7 @@ impl Icp {
         RegistrationResult {
             transform,
             iterations,
+            starts: 1,
             stop,
             fitness: if correspondences > 0 {
                 d2_sum / correspondences as f64

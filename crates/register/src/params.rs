@@ -82,6 +82,36 @@ impl Default for Schedule {
     }
 }
 
+/// Restarts from around the initial guess when a run slid away from its start (by half the
+/// offsets below or more) and settled doubtfully: in a poor fit, or converged but keeping
+/// less than `confirm_below` of the frame in the gate. The starts: the guess moved by
+/// `translation_m` along each source axis (both ways), then turned by `rotation_deg` about
+/// each (both ways), 12 at most, stopping at the first that converges keeping at least
+/// `confirm_below`; the best result is returned (converged before poor fit, then the larger
+/// inlier ratio). A doubtful fit after sliding is usually a neighbouring minimum (a shelf
+/// board a spacing off after a large rotation error): a start on the truth's side of it
+/// converges and explains more of the frame. Runs that stay near their start (tracking, a
+/// map that misses part of the view) never restart.
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rescue {
+    pub translation_m: f64,
+    pub rotation_deg: f64,
+    /// On the simulator's room, converged true poses of edge-filtered frames keep >= 0.997
+    /// of the frame in the gate (300 cases), the converged shelf aliases 0.985-0.993.
+    pub confirm_below: f64,
+}
+
+impl Default for Rescue {
+    fn default() -> Self {
+        Rescue {
+            translation_m: 0.1,
+            rotation_deg: 5.0,
+            confirm_below: 0.995,
+        }
+    }
+}
+
 /// How the covariance is derived from the information `J^T J`.
 ///
 /// `covariance = inflation * sigma^2 * (J^T J)^-1 + diag(floor^2)` with `sigma^2` the residual
@@ -175,6 +205,10 @@ pub struct IcpParams {
     /// [`crate::StopReason::PoorFit`] instead. 0 = off (PCL). Lower it for maps that do not
     /// cover what the camera sees (moved furniture, a partial map).
     pub min_inlier_ratio: f64,
+    /// Restarts after a [`crate::StopReason::PoorFit`] (never after a good fit, so tracking
+    /// frames pay nothing). `None` = off (PCL).
+    #[serde(default)]
+    pub rescue: Option<Rescue>,
     pub covariance: CovarianceParams,
     /// Information condition number above which the result is flagged degenerate.
     pub degeneracy_condition_max: f64,
@@ -217,6 +251,7 @@ impl Default for IcpParams {
             // wrong minima that settle (shelf boards aliased a spacing off) <= 0.971. Frames
             // with their flying pixels kept fall to 0.966 at the true pose (reported PoorFit).
             min_inlier_ratio: 0.98,
+            rescue: Some(Rescue::default()),
             covariance: CovarianceParams::default(),
             degeneracy_condition_max: 1.0e3,
             update_condition_max: 1.0e4,
@@ -253,6 +288,7 @@ impl IcpParams {
             min_correspondences: 3,
             max_correction: None,
             min_inlier_ratio: 0.0,
+            rescue: None,
             covariance: CovarianceParams::default(),
             degeneracy_condition_max: 1.0e3,
             update_condition_max: 1.0e4,
@@ -356,6 +392,29 @@ impl IcpParams {
                 self.min_inlier_ratio,
                 "must be in [0, 1] (0 = no verdict)",
             );
+        }
+        if let Some(r) = self.rescue {
+            if !(r.translation_m > 0.0 && r.translation_m.is_finite()) {
+                return bad(
+                    "rescue.translation_m",
+                    r.translation_m,
+                    "must be a finite distance > 0 (or no rescue)",
+                );
+            }
+            if !(r.rotation_deg > 0.0 && r.rotation_deg <= 90.0) {
+                return bad(
+                    "rescue.rotation_deg",
+                    r.rotation_deg,
+                    "must be in (0, 90] (or no rescue)",
+                );
+            }
+            if !(0.0..=1.0).contains(&r.confirm_below) {
+                return bad(
+                    "rescue.confirm_below",
+                    r.confirm_below,
+                    "must be in [0, 1] (0 = restart poor fits only)",
+                );
+            }
         }
         if let Some(a) = self.max_normal_angle_deg {
             if !(a > 0.0 && a <= 90.0) {

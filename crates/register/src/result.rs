@@ -72,8 +72,11 @@ pub struct Degeneracy {
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RegistrationResult {
     pub transform: Pose,
-    /// Iterations run (updates applied, or attempted in the iteration that stopped).
+    /// Iterations run (updates applied, or attempted in the iteration that stopped), in the
+    /// run that gave this result.
     pub iterations: u32,
+    /// Runs made: 1, plus the restarts after a poor fit ([`crate::Rescue`]).
+    pub starts: u32,
     pub stop: StopReason,
     /// PCL-style fitness: mean squared distance (m^2) of the finite source points to their
     /// nearest map point, over those within the final correspondence gate (PCL's

@@ -136,23 +136,22 @@ fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usi
 /// (through the default `[frame]` edge filter, 100 cases per range) and with the flying pixels
 /// kept (40 per range).
 ///
-/// Zero false convergences in every case: the wrong minima that settle (shelf boards aliased
-/// a board spacing off, ~1.3 cm slips) keep at most 0.971 of the frame within the final gate
-/// and are reported as [`StopReason::PoorFit`] by the inlier-ratio verdict.
+/// Zero false convergences in every case here: the wrong minima that settle (shelf boards
+/// aliased a board spacing off, ~1.3 cm slips) keep at most 0.971 of the frame within the
+/// final gate and are reported as [`StopReason::PoorFit`] by the inlier-ratio verdict; the
+/// rescue ([`Rescue`]) restarts those that slid away from their start.
 ///
-/// From up to 10 cm / 5 deg, edge-filtered frames reach the 95 % (96/100); from up
-/// to 20 cm / 10 deg, the full range, they do not yet (85/100). Flying pixels kept:
-/// 37/40 and 32/40 (this test was 31/40 and 26/40 before back-face culling of thin
-/// structures with visible matches, normal-compatible coarse pairs, planar normals on thin
-/// boards and the settling gate). The misses: PoorFit runs a board spacing off after large
-/// rotation errors (the shelves' boards alias), ~1.3 cm slips, and frames whose noisy
-/// optimum is ~9 mm / 0.25 deg from the truth (started at the truth they end there too). The
-/// floors below (one case of slack) guard these figures against regressions.
+/// Edge-filtered frames: 97/100 from up to 10 cm / 5 deg and 96/100 from up to 20 cm / 10 deg,
+/// the full range (85/100 without the rescue). Flying pixels kept: 38/40 and 36/40
+/// (32/40 without). The misses: frames whose noisy optimum is ~9 mm / 0.25 deg from the
+/// truth (started at the truth they end there too), a PoorFit no restart mends, and a raw
+/// frame that runs out of iterations 14 deg off. The floors below (one case of slack) guard
+/// these figures against regressions.
 #[test]
 fn point_to_plane_recovery_rate_on_the_simulated_room() {
     for (kind, name, cases, floors) in [
-        (Frame::Filtered, "edge-filtered", 100, [95, 84]),
-        (Frame::Raw, "flying pixels kept", 40, [36, 31]),
+        (Frame::Filtered, "edge-filtered", 100, [96, 95]),
+        (Frame::Raw, "flying pixels kept", 40, [37, 35]),
     ] {
         for ((max_t, max_r), floor) in [(0.1, 5.0), (0.2, 10.0)].into_iter().zip(floors) {
             let (good, false_converged, misses) = recovery_rate(kind, cases, max_t, max_r);
@@ -168,6 +167,114 @@ fn point_to_plane_recovery_rate_on_the_simulated_room() {
             );
         }
     }
+}
+
+/// The rescue ([`Rescue`]), case by case over the full range: a run that settled well, or
+/// stayed near its start, comes back untouched (one start, the same pose); a doubtful one
+/// (poor fit, or converged with less than `confirm_below` of the frame) that slid away from
+/// its start is restarted, never ends explaining less, and the restarts recover some.
+#[test]
+fn rescue_restarts_only_poor_fits_that_slid_away() {
+    let w = world();
+    let plain = std::cell::RefCell::new(
+        Icp::new(IcpParams {
+            rescue: None,
+            ..IcpParams::default()
+        })
+        .unwrap(),
+    );
+    let rescued = std::cell::RefCell::new(Icp::new(IcpParams::default()).unwrap());
+    let counts = std::cell::Cell::new((0usize, 0usize));
+    let mut runner = TestRunner::new_with_rng(
+        Config {
+            cases: 40,
+            failure_persistence: None,
+            max_shrink_iters: 0,
+            ..Config::default()
+        },
+        TestRng::deterministic_rng(RngAlgorithm::ChaCha),
+    );
+    runner
+        .run(
+            &(
+                0.0..w.sim.config.duration_s,
+                any::<u64>(),
+                0.0..0.2,
+                0.0..10.0,
+            ),
+            |(t, seed, trans, rot)| {
+                let (frame, truth) = frame_at(w, t, Frame::Filtered, seed);
+                let start = truth * offset(seed, trans, rot);
+                let a = plain.borrow_mut().align(&w.map, &frame, &start).unwrap();
+                let b = rescued.borrow_mut().align(&w.map, &frame, &start).unwrap();
+                let r = Rescue::default();
+                let (mt, mr) = maploc_geom::pose::pose_distance(&start, &a.transform);
+                let slid = mt >= 0.5 * r.translation_m || mr >= 0.5 * r.rotation_deg.to_radians();
+                let doubtful = a.stop == StopReason::PoorFit
+                    || (a.stop.is_converged() && a.inlier_ratio < r.confirm_below);
+                if !(slid && doubtful) {
+                    prop_assert_eq!(b.starts, 1);
+                    prop_assert_eq!(b.transform, a.transform);
+                    prop_assert_eq!(b.stop, a.stop);
+                } else {
+                    prop_assert!(b.starts > 1);
+                    prop_assert!(b.inlier_ratio >= a.inlier_ratio);
+                    let (et, er) = err(&b.transform, &truth);
+                    let (n, ok) = counts.get();
+                    counts.set((n + 1, ok + (et < 0.005 && er < 0.2) as usize));
+                }
+                Ok(())
+            },
+        )
+        .unwrap();
+    let (restarted, recovered) = counts.get();
+    eprintln!("rescue: {restarted} of 40 restarted, {recovered} recovered to 5 mm / 0.2 deg");
+    assert!(
+        restarted > 0 && recovered * 2 >= restarted,
+        "{restarted} restarted, {recovered} recovered"
+    );
+}
+
+/// A poor fit from the true pose, because part of what the frame sees is missing from the
+/// map: it stays where it started, so it is not restarted (moved furniture costs no time).
+#[test]
+fn a_map_missing_part_of_the_view_is_not_restarted() {
+    let w = world();
+    let (frame, truth) = frame_at(w, 4.0, Frame::Filtered, 3);
+    let seen: Vec<Vector3<f32>> = frame
+        .points
+        .iter()
+        .map(|p| (truth.cast::<f32>() * p).coords)
+        .collect();
+    let centroid = seen.iter().sum::<Vector3<f32>>() / seen.len() as f32;
+    let far = *seen
+        .iter()
+        .max_by(|a, b| (*a - centroid).norm().total_cmp(&(*b - centroid).norm()))
+        .unwrap();
+    let kept: Vec<_> = w
+        .sim
+        .map
+        .points
+        .iter()
+        .filter(|p| (p.coords - far).norm() > 0.6)
+        .copied()
+        .collect();
+    let map = MapIndex::build(&PointCloud::from_points(kept), &MapIndexParams::default()).unwrap();
+    let r = Icp::new(IcpParams::default())
+        .unwrap()
+        .align(&map, &frame, &truth)
+        .unwrap();
+    let (et, _) = err(&r.transform, &truth);
+    eprintln!(
+        "map with a hole: {:?}, inlier ratio {:.3}, {} start(s), {:.1} mm",
+        r.stop,
+        r.inlier_ratio,
+        r.starts,
+        et * 1e3
+    );
+    assert_eq!(r.stop, StopReason::PoorFit);
+    assert_eq!(r.starts, 1);
+    assert!(et < 0.01, "{et}");
 }
 
 #[test]

@@ -438,7 +438,37 @@ fn collinear_correspondences_are_a_degenerate_svd_error() {
 
 #[test]
 fn invalid_parameters_are_rejected_by_name() {
-    let cases: [(IcpParams, &str); 10] = [
+    let cases: [(IcpParams, &str); 13] = [
+        (
+            IcpParams {
+                rescue: Some(Rescue {
+                    confirm_below: 1.5,
+                    ..Rescue::default()
+                }),
+                ..IcpParams::default()
+            },
+            "rescue.confirm_below",
+        ),
+        (
+            IcpParams {
+                rescue: Some(Rescue {
+                    translation_m: 0.0,
+                    ..Rescue::default()
+                }),
+                ..IcpParams::default()
+            },
+            "rescue.translation_m",
+        ),
+        (
+            IcpParams {
+                rescue: Some(Rescue {
+                    rotation_deg: f64::NAN,
+                    ..Rescue::default()
+                }),
+                ..IcpParams::default()
+            },
+            "rescue.rotation_deg",
+        ),
         (
             IcpParams {
                 max_normal_angle_deg: Some(120.0),

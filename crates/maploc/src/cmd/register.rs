@@ -75,6 +75,8 @@ struct JsonOut<'a> {
     /// Row-major 4x4 `T_target_source`.
     transform: [[f64; 4]; 4],
     iterations: u32,
+    /// Runs: 1 plus the ICP's restarts after a poor fit.
+    starts: u32,
     stop: &'static str,
     converged: bool,
     fitness: f64,
@@ -236,6 +238,7 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
             target_points: map.len(),
             transform: rows(|i, j| h[(i, j)]),
             iterations: r.iterations,
+            starts: r.starts,
             stop: r.stop.as_str(),
             converged: r.stop.is_converged(),
             fitness: r.fitness,
@@ -281,13 +284,18 @@ fn print_text(
     let (dt, dr) = maploc_geom::pose::pose_distance(&Pose::identity(), &r.transform);
     println!("  (|t| = {dt:.4} m, rotation {:.3} deg)", dr.to_degrees());
     println!(
-        "stop: {} after {} iterations ({})",
+        "stop: {} after {} iterations ({}){}",
         r.stop.as_str(),
         r.iterations,
         if r.stop.is_converged() {
             "converged"
         } else {
             "not converged"
+        },
+        if r.starts > 1 {
+            format!(", best of {} starts", r.starts)
+        } else {
+            String::new()
         }
     );
     println!(
