@@ -205,7 +205,13 @@ impl Icp {
             );
         }
         let mut best = self.attempt(map, source, finite, &initial)?;
-        let Some(rescue) = self.params.rescue else {
+        // Without the inlier-ratio verdict a partial overlap is expected, and the share of the
+        // frame explained says nothing about the fit: no rescue either.
+        let Some(rescue) = self
+            .params
+            .rescue
+            .filter(|_| self.params.min_inlier_ratio > 0.0)
+        else {
             return Ok(best);
         };
         let d = rescue.translation_m;
@@ -236,16 +242,27 @@ impl Icp {
             let start = initial * pose::exp(&delta);
             let mut r = self.attempt(map, source, finite, &start)?;
             r.starts = best.starts + 1;
-            // Converged beats poor fit; then the larger share of the frame explained.
-            let rank = |r: &RegistrationResult| (r.stop.is_converged(), r.inlier_ratio);
-            if rank(&r) > rank(&best) {
+            // Settled well beats the rest, and among those the smaller residual (a slip a
+            // few cm off keeps the frame inside the gate but fits its planes worse); then
+            // converged beats poor fit, then the larger share of the frame explained.
+            let better = match (settled_well(&r), settled_well(&best)) {
+                (true, true) => r.inlier_rmse < best.inlier_rmse,
+                (true, false) => true,
+                (false, true) => false,
+                (false, false) => {
+                    (r.stop.is_converged(), r.inlier_ratio)
+                        > (best.stop.is_converged(), best.inlier_ratio)
+                }
+            };
+            if better {
                 best = r;
             } else {
                 best.starts = r.starts;
             }
-            if settled_well(&best) {
-                break;
-            }
+        }
+        // Far from its start, a fit needs the stronger evidence: unconfirmed, it is poor.
+        if best.stop.is_converged() && !settled_well(&best) {
+            best.stop = StopReason::PoorFit;
         }
         Ok(best)
     }

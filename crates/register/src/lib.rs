@@ -37,21 +37,21 @@
 //!   iterations a pair also needs compatible normals (30 deg; source normals from a hash grid of
 //!   the frame); the gate shrinks only once an update has settled.
 //! - **Rescue**: a run that slid away from its start and settled doubtfully (a poor fit, or
-//!   converged keeping less than 0.995 of the frame) is restarted from up to 12 starts around
-//!   the guess, 10 cm along and 5 deg about each axis, and the best result kept
-//!   ([`Rescue`]). Good fits, and runs that stayed near their start (tracking; a map that
-//!   misses part of the view), pay nothing.
+//!   converged keeping less than 0.995 of the frame) is restarted from 12 starts around the
+//!   guess, 10 cm along and 5 deg about each axis; the best well-settled result is kept, and
+//!   an unconfirmed one is reported PoorFit ([`Rescue`]). Good fits, and runs that stayed
+//!   near their start (tracking; a map that misses part of the view), pay nothing.
 //!
 //! # Known limits
 //! Local registration: on the simulator's furnished room (shelves of 2 cm boards 0.42 m apart,
 //! little floor in view), edge-filtered noisy VGA frames reach 5 mm / 0.2 deg in 97 % of cases
 //! from up to 10 cm / 5 deg and 96 % from up to 20 cm / 10 deg (tests/sim_property.rs; 85 %
-//! without the rescue), with no wrong pose reported as converged. On 300 further cases drawn
-//! with another seed: 97 % and 95.3 %, and one result converged 5.9 cm off (keeping 0.9987 of
-//! the frame) on a view of periodic boards; without the rescue 85 % and three such results
-//! (42, 42 and 11 cm off). The other misses are noisy frames whose optimum is ~9 mm off and
-//! minima that no restart leaves, reported as [`StopReason::PoorFit`] or not converged. Gate
-//! the results (inlier ratio, degeneracy, consistency with the prediction) before using them.
+//! without the rescue), with no wrong pose reported as converged. On 2 x 300 further cases
+//! drawn with other seeds: 97 % / 99 % and 95.7 % / 96.7 %, again none converged more than
+//! 5 cm off (without the rescue 85 % / 89 % from the full range, and 3 + 3 converged on shelf
+//! aliases 11-42 cm off). The misses are noisy frames whose optimum is ~9 mm off and minima
+//! that no restart leaves, reported as [`StopReason::PoorFit`] or not converged. Gate the
+//! results (inlier ratio, degeneracy, consistency with the prediction) before using them.
 
 // Negated comparisons such as `!(x > 0.0)` are deliberate throughout: they also reject NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

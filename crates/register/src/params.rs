@@ -84,14 +84,17 @@ impl Default for Schedule {
 
 /// Restarts from around the initial guess when a run slid away from its start (by half the
 /// offsets below or more) and settled doubtfully: in a poor fit, or converged but keeping
-/// less than `confirm_below` of the frame in the gate. The starts: the guess moved by
+/// less than `confirm_below` of the frame in the gate. The 12 starts: the guess moved by
 /// `translation_m` along each source axis (both ways), then turned by `rotation_deg` about
-/// each (both ways), 12 at most, stopping at the first that converges keeping at least
-/// `confirm_below`; the best result is returned (converged before poor fit, then the larger
-/// inlier ratio). A doubtful fit after sliding is usually a neighbouring minimum (a shelf
-/// board a spacing off after a large rotation error): a start on the truth's side of it
-/// converges and explains more of the frame. Runs that stay near their start (tracking, a
-/// map that misses part of the view) never restart.
+/// each (both ways). Kept: among results that settle well (converged, at least
+/// `confirm_below`), the smallest residual (a slip a few cm off keeps the frame in the gate
+/// but fits its planes worse); failing that, converged before poor fit, then the larger
+/// inlier ratio. A converged result that still keeps less than `confirm_below` is reported
+/// PoorFit: far from its start, a fit needs the stronger evidence. A doubtful fit after
+/// sliding is usually a neighbouring minimum (a shelf board a spacing off after a large
+/// rotation error), and a start on the truth's side of it converges and explains more of the
+/// frame. Runs that stay near their start (tracking, a map that misses part of the view) never
+/// restart.
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Rescue {
@@ -205,8 +208,9 @@ pub struct IcpParams {
     /// [`crate::StopReason::PoorFit`] instead. 0 = off (PCL). Lower it for maps that do not
     /// cover what the camera sees (moved furniture, a partial map).
     pub min_inlier_ratio: f64,
-    /// Restarts after a [`crate::StopReason::PoorFit`] (never after a good fit, so tracking
-    /// frames pay nothing). `None` = off (PCL).
+    /// Restarts after a doubtful fit far from the start ([`Rescue`]); never after a good fit
+    /// or near the start, so tracking frames pay nothing. Only with the inlier-ratio verdict
+    /// on (`min_inlier_ratio > 0`). `None` = off (PCL).
     #[serde(default)]
     pub rescue: Option<Rescue>,
     pub covariance: CovarianceParams,

@@ -26,7 +26,9 @@ pub enum StopReason {
     /// fewer than `min_inlier_ratio` of the finite source points have a map point inside the
     /// final gate. A neighbouring local minimum (a shelf board 0.42 m off, a wall pair seen
     /// from the wrong side) settles as quietly as the true pose, but leaves the parts of the
-    /// frame that do not fit outside the gate. The transform is the settled estimate.
+    /// frame that do not fit outside the gate. With the rescue on, also a converged run far
+    /// from its start that kept less than `Rescue::confirm_below` and that no restart bettered.
+    /// The transform is the settled estimate.
     PoorFit,
 }
 
