@@ -170,10 +170,20 @@ const DELAY_COLS: &[Col] = &[
 ];
 
 /// Emulated processing latency 0 / 100 / 300 ms, and the late fix applied as if current
-/// (delay compensation off) at 100 and 300 ms. ATE from 0.5 s on.
+/// (delay compensation off) at 100 and 300 ms: the CI's 3 s flight, ATE from 0.5 s on.
 fn delayed_fixes(seed: u64) -> Row {
+    delayed(seed, 3.0, 0.5)
+}
+
+/// The same on an 8 s flight from 2 s on, once the filter has separated the accelerometer
+/// bias from the map's tilt (that takes the flight's first turns).
+fn delayed_fixes_converged(seed: u64) -> Row {
+    delayed(seed, 8.0, 2.0)
+}
+
+fn delayed(seed: u64, secs: f64, from_s: f64) -> Row {
     let what = "delayed fixes";
-    let cfg = config(TrajectoryKind::Figure8, 3.0, seed);
+    let cfg = config(TrajectoryKind::Figure8, secs, seed);
     let sim = sim(&cfg, what);
     let p = eskf(&cfg);
     let naive = LocalizerParams {
@@ -189,7 +199,7 @@ fn delayed_fixes(seed: u64) -> Row {
         if r.lost_samples() > 0 {
             let _ = write!(note, " {label}: LOST {:.2} s", r.seconds_lost);
         }
-        errors(&r, &sim, 0.5).0
+        errors(&r, &sim, from_s).0
     };
     let a0 = ate(&p, 0.0, "0 ms");
     let a100 = ate(&p, 0.1, "100 ms");
@@ -617,6 +627,11 @@ fn cases() -> Vec<Case> {
         "Flying pixels, default [frame] edge filter, Figure8 1 s at 320x240",
         FLYING_COLS,
         flying_pixels,
+    ));
+    v.push(fixed(
+        "Delayed fixes after convergence, Figure8 8 s: as case 5, ATE (cm) from 2 s",
+        DELAY_COLS,
+        delayed_fixes_converged,
     ));
     v
 }
