@@ -141,7 +141,12 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
 
     /// Capture time of a frame on the IMU clock (stamp + `rig.camera_time_offset_s`).
     pub fn capture_time(&self, frame: &CloudFrame) -> maploc_geom::MonoTime {
-        frame.t + (self.params.rig.camera_time_offset_s * 1e9).round() as i64
+        self.capture_time_of(frame.t)
+    }
+
+    /// Capture time on the IMU clock of a frame stamped `stamp`.
+    pub fn capture_time_of(&self, stamp: maploc_geom::MonoTime) -> maploc_geom::MonoTime {
+        stamp + (self.params.rig.camera_time_offset_s * 1e9).round() as i64
     }
 
     /// One frame against the map from `predicted` (the estimate at the frame's capture time):

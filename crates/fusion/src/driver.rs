@@ -13,7 +13,7 @@
 
 use serde::Serialize;
 
-use maploc_geom::{MonoTime, Sequence};
+use maploc_geom::{CloudFrame, ImuRecord, MonoTime, Sequence};
 
 use crate::imu_side::FixStats;
 use crate::localizer::Localizer;
@@ -177,6 +177,33 @@ struct InFlight {
 
 /// Runs `seq` through `loc`. `clock` returns a monotonic nanosecond reading (use a constant
 /// in tests); `progress` is called about 100 times.
+/// A sequence's frames by position: stamps known up front, clouds loaded when the driver
+/// reaches them, so a recording on disk need not fit in memory.
+pub trait FrameSource {
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Stamp of frame `i` (host clock, before `rig.camera_time_offset_s`).
+    fn stamp(&self, i: usize) -> MonoTime;
+    /// Frame `i`; the error (which names the file) ends the run.
+    fn load(&mut self, i: usize) -> Result<&CloudFrame, String>;
+}
+
+/// Frames already in memory.
+impl FrameSource for &[CloudFrame] {
+    fn len(&self) -> usize {
+        <[CloudFrame]>::len(self)
+    }
+    fn stamp(&self, i: usize) -> MonoTime {
+        self[i].t
+    }
+    fn load(&mut self, i: usize) -> Result<&CloudFrame, String> {
+        Ok(&self[i])
+    }
+}
+
+/// An in-memory sequence through [`run_frames`].
 pub fn run<F: FrameFilter, R: Registrar>(
     loc: &mut Localizer<F, R>,
     seq: &Sequence,
@@ -184,13 +211,31 @@ pub fn run<F: FrameFilter, R: Registrar>(
     clock: &mut dyn FnMut() -> u64,
     progress: &mut dyn FnMut(&Progress),
 ) -> RunResult {
+    let mut frames = seq.frames.as_slice();
+    run_frames(loc, &seq.imu, &mut frames, params, clock, progress)
+        .expect("frames in memory always load")
+}
+
+/// The IMU stream and the frames, in timestamp order (see the module docs). Fails only when
+/// a frame cannot be loaded.
+pub fn run_frames<F: FrameFilter, R: Registrar, S: FrameSource>(
+    loc: &mut Localizer<F, R>,
+    imu: &[ImuRecord],
+    frames: &mut S,
+    params: &DriverParams,
+    clock: &mut dyn FnMut() -> u64,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<RunResult, String> {
     let latency = (params.latency_s.max(0.0) * 1e9).round() as i64;
-    let mut order: Vec<usize> = (0..seq.frames.len()).collect();
-    order.sort_by_key(|&i| loc.cloud.capture_time(&seq.frames[i]));
+    let capture: Vec<MonoTime> = (0..frames.len())
+        .map(|i| loc.cloud.capture_time_of(frames.stamp(i)))
+        .collect();
+    let mut order: Vec<usize> = (0..frames.len()).collect();
+    order.sort_by_key(|&i| capture[i]);
     let mut out = RunResult {
-        estimates: Vec::with_capacity(seq.imu.len()),
-        frames: Vec::with_capacity(seq.frames.len()),
-        frames_total: seq.frames.len(),
+        estimates: Vec::with_capacity(imu.len()),
+        frames: Vec::with_capacity(frames.len()),
+        frames_total: frames.len(),
         frames_dropped: 0,
         seconds_tracking: 0.0,
         seconds_degraded: 0.0,
@@ -203,14 +248,12 @@ pub fn run<F: FrameFilter, R: Registrar>(
     let mut busy: std::collections::VecDeque<InFlight> =
         std::collections::VecDeque::with_capacity(64);
     let mut slot: Option<usize> = None;
-    let every = (seq.imu.len() / 100).max(1);
+    let every = (imu.len() / 100).max(1);
 
-    for (k, rec) in seq.imu.iter().enumerate() {
+    for (k, rec) in imu.iter().enumerate() {
         let t = rec.sample.t;
         loop {
-            let next_cap = order
-                .get(next)
-                .map(|&i| loc.cloud.capture_time(&seq.frames[i]));
+            let next_cap = order.get(next).map(|&i| capture[i]);
             let ready = busy.front().map(|b| b.ready);
             let complete_first = match (ready, next_cap) {
                 (Some(r), Some(c)) => r <= c,
@@ -225,9 +268,10 @@ pub fn run<F: FrameFilter, R: Registrar>(
                 out.frames.push(log(&f, outcome.verdict, outcome.state));
                 out.timings.frame_total.add(f.processing_ns);
                 if let Some(i) = slot.take() {
+                    let frame = frames.load(i)?;
                     busy.push_back(start(
                         loc,
-                        seq,
+                        frame,
                         i,
                         f.ready,
                         latency,
@@ -243,8 +287,16 @@ pub fn run<F: FrameFilter, R: Registrar>(
                         out.frames_dropped += 1;
                     }
                 } else {
-                    let at = loc.cloud.capture_time(&seq.frames[i]);
-                    busy.push_back(start(loc, seq, i, at, latency, clock, &mut out.timings));
+                    let frame = frames.load(i)?;
+                    busy.push_back(start(
+                        loc,
+                        frame,
+                        i,
+                        capture[i],
+                        latency,
+                        clock,
+                        &mut out.timings,
+                    ));
                 }
             } else {
                 break;
@@ -262,12 +314,12 @@ pub fn run<F: FrameFilter, R: Registrar>(
             }
         }
         out.estimates.push(e);
-        if k % every == 0 || k + 1 == seq.imu.len() {
+        if k % every == 0 || k + 1 == imu.len() {
             progress(&Progress {
                 imu_done: k + 1,
-                imu_total: seq.imu.len(),
+                imu_total: imu.len(),
                 frames_done: out.frames.len(),
-                sequence_time_s: t.secs_since(seq.imu[0].sample.t),
+                sequence_time_s: t.secs_since(imu[0].sample.t),
                 state: e.state,
             });
         }
@@ -280,19 +332,18 @@ pub fn run<F: FrameFilter, R: Registrar>(
         gyro_bias: x.bg.into(),
         gravity_map: x.g.into(),
     });
-    out
+    Ok(out)
 }
 
 fn start<F: FrameFilter, R: Registrar>(
     loc: &mut Localizer<F, R>,
-    seq: &Sequence,
+    frame: &CloudFrame,
     i: usize,
     at: MonoTime,
     latency: i64,
     clock: &mut dyn FnMut() -> u64,
     timings: &mut Timings,
 ) -> InFlight {
-    let frame = &seq.frames[i];
     let t_cap = loc.cloud.capture_time(frame);
     let predicted = loc.imu.estimate_at(t_cap);
     let c0 = clock();

@@ -53,7 +53,15 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             Mode::Eskf => "eskf",
             Mode::Thesis => "thesis",
         };
-        let r = process(seq, &sim.map, &params, &EngineParams::default(), 0.0, label)?;
+        let r = process(
+            seq,
+            &mut seq.frames.as_slice(),
+            &sim.map,
+            &params,
+            &EngineParams::default(),
+            0.0,
+            label,
+        )?;
         println!("--- {label} ---");
         print_summary(&r);
         let a = evaluate(&seq.ground_truth, &trajectory(&r))?;

@@ -8,11 +8,12 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use clap::Args;
 
-use maploc_fusion::driver::{self, DriverParams, Progress, RunResult};
+use maploc_formats::sequence::SequenceIndex;
+use maploc_fusion::driver::{self, DriverParams, FrameSource, Progress, RunResult};
 use maploc_fusion::engine::{build_localizer, EngineParams};
 use maploc_fusion::params::Extrinsic;
 use maploc_fusion::{LocalizerParams, Mode};
-use maploc_geom::{Point, PointCloud, Sequence, StampedPose};
+use maploc_geom::{CloudFrame, Point, PointCloud, Sequence, StampedPose};
 
 use crate::config::Config;
 
@@ -59,10 +60,59 @@ pub fn localizer_params(cfg: &Config, mode: Option<Mode>) -> LocalizerParams {
     p
 }
 
+/// A recorded sequence's clouds read from disk one at a time, into one reused buffer: a long
+/// recording (3.7 MB per VGA cloud) need not fit in memory.
+pub struct DiskFrames {
+    index: SequenceIndex,
+    frame: CloudFrame,
+}
+
+impl DiskFrames {
+    /// Opens `<map_dir>/sequence_<n>/`: the returned sequence has the IMU stream, origin, rest
+    /// recording and ground truth, and no clouds (they stay with the frame source).
+    pub fn open(map_dir: &Path, n: u32) -> anyhow::Result<(Sequence, DiskFrames)> {
+        let mut index = SequenceIndex::open(map_dir, n)
+            .with_context(|| format!("reading sequence {n} of {}", map_dir.display()))?;
+        for w in index.warnings.drain(..) {
+            tracing::warn!("{w}");
+        }
+        let seq = Sequence {
+            frames: Vec::new(),
+            imu: std::mem::take(&mut index.imu),
+            origin: index.origin,
+            calibration: std::mem::take(&mut index.calibration),
+            ground_truth: std::mem::take(&mut index.ground_truth),
+        };
+        let frame = CloudFrame {
+            t: Default::default(),
+            cloud: PointCloud::new(),
+        };
+        Ok((seq, DiskFrames { index, frame }))
+    }
+}
+
+impl FrameSource for DiskFrames {
+    fn len(&self) -> usize {
+        self.index.frames.len()
+    }
+    fn stamp(&self, i: usize) -> maploc_geom::MonoTime {
+        self.index.frames[i].t
+    }
+    fn load(&mut self, i: usize) -> Result<&CloudFrame, String> {
+        self.frame.t = self
+            .index
+            .load_frame(i, &mut self.frame.cloud)
+            .map_err(|e| e.to_string())?;
+        Ok(&self.frame)
+    }
+}
+
 /// The one processing path of `replay` and `demo`: localizer with the real engines, driven
-/// over the sequence, with wall-clock stage timings and a progress display.
+/// over the IMU stream of `seq` and `frames`, with wall-clock stage timings and a progress
+/// display.
 pub fn process(
     seq: &Sequence,
+    frames: &mut impl FrameSource,
     map: &PointCloud,
     params: &LocalizerParams,
     engines: &EngineParams,
@@ -114,9 +164,10 @@ pub fn process(
             None => {}
         }
     };
-    let r = driver::run(
+    let r = driver::run_frames(
         &mut loc,
-        seq,
+        &seq.imu,
+        frames,
         &DriverParams {
             latency_s,
             single_worker: false,
@@ -127,6 +178,7 @@ pub fn process(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    let r = r.map_err(anyhow::Error::msg)?;
     for f in r
         .frames
         .iter()
@@ -319,15 +371,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         .validate()
         .map_err(anyhow::Error::msg)
         .context("invalid localizer settings")?;
-    let seq = maploc_formats::sequence::read_sequence(&args.map_dir, args.sequence).with_context(
-        || {
-            format!(
-                "reading sequence {} of {}",
-                args.sequence,
-                args.map_dir.display()
-            )
-        },
-    )?;
+    let (seq, mut frames) = DiskFrames::open(&args.map_dir, args.sequence)?;
     let map_path = args.map_dir.join("map.pcd");
     let raw = maploc_formats::pcd::read_pcd(&map_path)
         .with_context(|| format!("reading the map {}", map_path.display()))?;
@@ -344,6 +388,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     };
     let r = process(
         &seq,
+        &mut frames,
         &map,
         &params,
         &engines,
@@ -392,6 +437,43 @@ mod tests {
     }
 
     #[test]
+    fn clouds_streamed_from_disk_match_the_in_memory_run_and_a_bad_cloud_is_named() {
+        let cfg = maploc_sim::SimConfig::small(maploc_sim::TrajectoryKind::Figure8, 1.0);
+        let sim = maploc_sim::simulate(&cfg).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        maploc_formats::sequence::write_sequence(dir.path(), 1, &sim.sequence).unwrap();
+        let mut params = LocalizerParams::default();
+        params.rig.t_imu_cam = Extrinsic::from_pose(&cfg.t_imu_cam);
+        let engines = EngineParams::default();
+        let (seq, mut frames) = DiskFrames::open(dir.path(), 1).unwrap();
+        assert!(seq.frames.is_empty());
+        assert_eq!(frames.len(), sim.sequence.frames.len());
+        let streamed = process(&seq, &mut frames, &sim.map, &params, &engines, 0.0, "t").unwrap();
+        let loaded = maploc_formats::sequence::read_sequence(dir.path(), 1).unwrap();
+        let in_memory = process(
+            &loaded,
+            &mut loaded.frames.as_slice(),
+            &sim.map,
+            &params,
+            &engines,
+            0.0,
+            "t",
+        )
+        .unwrap();
+        assert_eq!(streamed.estimates, in_memory.estimates);
+        assert_eq!(streamed.frames_accepted(), sim.sequence.frames.len());
+
+        let bad = frames.index.frames[5].path.clone();
+        std::fs::write(&bad, "not a point cloud").unwrap();
+        let (seq, mut frames) = DiskFrames::open(dir.path(), 1).unwrap();
+        let e = format!(
+            "{:#}",
+            process(&seq, &mut frames, &sim.map, &params, &engines, 0.0, "t").unwrap_err()
+        );
+        assert!(e.contains(&bad.display().to_string()), "{e}");
+    }
+
+    #[test]
     fn a_missing_sequence_names_the_directory_and_number() {
         let dir = tempfile::tempdir().unwrap();
         let e = format!("{:#}", run(args(dir.path())).unwrap_err());
@@ -426,6 +508,7 @@ mod tests {
     fn an_empty_sequence_is_refused_with_the_reason() {
         let e = process(
             &Sequence::default(),
+            &mut [].as_slice(),
             &PointCloud::new(),
             &LocalizerParams::default(),
             &EngineParams::default(),
