@@ -47,7 +47,7 @@ use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3};
 use crate::diagnostics::{covariance_and_degeneracy, plane_jacobian};
 use crate::error::RegisterError;
 use crate::map_index::MapIndex;
-use crate::params::{IcpParams, Method, Search};
+use crate::params::{IcpParams, Method, Rescue, Search};
 use crate::result::{RegistrationResult, StopReason};
 use crate::source_normals::SourceNormals;
 use crate::svd::CorrelationSums;
@@ -204,32 +204,46 @@ impl Icp {
                 self.params.source_normal_radius_m as f32,
             );
         }
-        let mut best = self.attempt(map, source, finite, &initial)?;
+        let first = self.attempt(map, source, finite, &initial)?;
         // Without the inlier-ratio verdict a partial overlap is expected, and the share of the
         // frame explained says nothing about the fit: no rescue either.
-        let Some(rescue) = self
+        match self
             .params
             .rescue
             .filter(|_| self.params.min_inlier_ratio > 0.0)
-        else {
-            return Ok(best);
-        };
+        {
+            Some(rescue) => self.rescue(map, source, finite, &initial, first, &rescue),
+            None => Ok(first),
+        }
+    }
+
+    /// [`Rescue`]: restarts around `initial` when `first` slid away from it and settled
+    /// doubtfully; the best result.
+    fn rescue(
+        &mut self,
+        map: &MapIndex,
+        source: &PointCloud,
+        finite: usize,
+        initial: &Pose,
+        first: RegistrationResult,
+        rescue: &Rescue,
+    ) -> Result<RegistrationResult, RegisterError> {
         let d = rescue.translation_m;
         let a = rescue.rotation_deg.to_radians();
-        // Only a run that slid away from its start (half the restart offsets or more) can
-        // have fallen into a neighbouring minimum; a poor fit that stayed put is a map that
-        // does not cover the frame (moved furniture), which restarts cannot mend.
-        let (moved_t, moved_r) = pose_distance(&initial, &best.transform);
-        let slid = moved_t >= 0.5 * d || moved_r >= 0.5 * a;
         let settled_well = |r: &RegistrationResult| {
             r.stop.is_converged() && r.inlier_ratio >= rescue.confirm_below
         };
-        if !slid || !(best.stop == StopReason::PoorFit || best.stop.is_converged()) {
-            return Ok(best);
+        // Only a run that slid away from its start (half the restart offsets or more) can
+        // have fallen into a neighbouring minimum; a poor fit that stayed put is a map that
+        // does not cover the frame (moved furniture), which restarts cannot mend.
+        let (moved_t, moved_r) = pose_distance(initial, &first.transform);
+        let slid = moved_t >= 0.5 * d || moved_r >= 0.5 * a;
+        let doubtful = first.stop == StopReason::PoorFit
+            || (first.stop.is_converged() && !settled_well(&first));
+        if !slid || !doubtful {
+            return Ok(first);
         }
-        if settled_well(&best) {
-            return Ok(best);
-        }
+        let mut best = first;
         for k in 0..12 {
             let axis = k % 3;
             let sign = if (k / 3) % 2 == 0 { 1.0 } else { -1.0 };
