@@ -137,6 +137,22 @@ pub struct FinalState {
 }
 
 impl RunResult {
+    /// Nothing run yet, with room for `imu` estimates and `frames` frame logs.
+    fn empty(imu: usize, frames: usize) -> Self {
+        RunResult {
+            estimates: Vec::with_capacity(imu),
+            frames: Vec::with_capacity(frames),
+            frames_total: frames,
+            frames_dropped: 0,
+            seconds_tracking: 0.0,
+            seconds_degraded: 0.0,
+            seconds_lost: 0.0,
+            stats: FixStats::default(),
+            timings: Timings::default(),
+            final_state: None,
+        }
+    }
+
     pub fn frames_accepted(&self) -> usize {
         self.frames
             .iter()
@@ -232,18 +248,7 @@ pub fn run_frames<F: FrameFilter, R: Registrar, S: FrameSource>(
         .collect();
     let mut order: Vec<usize> = (0..frames.len()).collect();
     order.sort_by_key(|&i| capture[i]);
-    let mut out = RunResult {
-        estimates: Vec::with_capacity(imu.len()),
-        frames: Vec::with_capacity(frames.len()),
-        frames_total: frames.len(),
-        frames_dropped: 0,
-        seconds_tracking: 0.0,
-        seconds_degraded: 0.0,
-        seconds_lost: 0.0,
-        stats: FixStats::default(),
-        timings: Timings::default(),
-        final_state: None,
-    };
+    let mut out = RunResult::empty(imu.len(), frames.len());
     let mut next = 0usize;
     let mut busy: std::collections::VecDeque<InFlight> =
         std::collections::VecDeque::with_capacity(64);
@@ -408,29 +413,17 @@ mod tests {
     use nalgebra::Vector3;
 
     fn run_with_states(states: &[TrackingState]) -> RunResult {
-        RunResult {
-            estimates: states
-                .iter()
-                .enumerate()
-                .map(|(i, &state)| PoseEstimate {
-                    t: MonoTime::from_millis_f64(i as f64),
-                    t_map_imu: Pose::identity(),
-                    velocity_map: Vector3::zeros(),
-                    covariance: Covariance6::identity(),
-                    state,
-                    quality: 1.0,
-                })
-                .collect(),
-            frames: Vec::new(),
-            frames_total: 0,
-            frames_dropped: 0,
-            seconds_tracking: 0.0,
-            seconds_degraded: 0.0,
-            seconds_lost: 0.0,
-            stats: FixStats::default(),
-            timings: Timings::default(),
-            final_state: None,
-        }
+        let mut r = RunResult::empty(states.len(), 0);
+        r.estimates
+            .extend(states.iter().enumerate().map(|(i, &state)| PoseEstimate {
+                t: MonoTime::from_millis_f64(i as f64),
+                t_map_imu: Pose::identity(),
+                velocity_map: Vector3::zeros(),
+                covariance: Covariance6::identity(),
+                state,
+                quality: 1.0,
+            }));
+        r
     }
 
     #[test]

@@ -88,13 +88,10 @@ fn frame_with_leaf(w: &World, t: f64, kind: Frame, seed: u64, leaf: f32) -> (Poi
     (frame, w.sim.t_map_world * t_world_imu)
 }
 
-/// Registers `cases` frames at random flight times from random initial errors up to
-/// `max_t` m / `max_r` deg; returns (within 5 mm / 0.2 deg, converged more than 5 cm off, misses).
-fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<String>) {
-    let w = world();
-    let icp = std::cell::RefCell::new(Icp::new(IcpParams::default()).unwrap());
-    let stats = std::cell::RefCell::new((0usize, 0usize, Vec::new()));
-    let mut runner = TestRunner::new_with_rng(
+/// The same `cases` draws on every run (no persistence, no shrinking): the figures below are
+/// rates over a fixed sample, not searches for a counterexample.
+fn fixed_runner(cases: u32) -> TestRunner {
+    TestRunner::new_with_rng(
         Config {
             cases,
             failure_persistence: None,
@@ -102,7 +99,16 @@ fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usi
             ..Config::default()
         },
         TestRng::deterministic_rng(RngAlgorithm::ChaCha),
-    );
+    )
+}
+
+/// Registers `cases` frames at random flight times from random initial errors up to
+/// `max_t` m / `max_r` deg; returns (within 5 mm / 0.2 deg, converged more than 5 cm off, misses).
+fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usize, Vec<String>) {
+    let w = world();
+    let icp = std::cell::RefCell::new(Icp::new(IcpParams::default()).unwrap());
+    let stats = std::cell::RefCell::new((0usize, 0usize, Vec::new()));
+    let mut runner = fixed_runner(cases);
     runner
         .run(&(0.0..w.sim.config.duration_s, any::<u64>(), 0.0..max_t, 0.0..max_r), |(t, seed, trans, rot)| {
             let (frame, truth) = frame_at(w, t, kind, seed);
@@ -185,15 +191,7 @@ fn rescue_restarts_only_poor_fits_that_slid_away() {
     );
     let rescued = std::cell::RefCell::new(Icp::new(IcpParams::default()).unwrap());
     let counts = std::cell::Cell::new((0usize, 0usize));
-    let mut runner = TestRunner::new_with_rng(
-        Config {
-            cases: 40,
-            failure_persistence: None,
-            max_shrink_iters: 0,
-            ..Config::default()
-        },
-        TestRng::deterministic_rng(RngAlgorithm::ChaCha),
-    );
+    let mut runner = fixed_runner(40);
     runner
         .run(
             &(
@@ -286,15 +284,7 @@ fn both_directions_agree_without_noise() {
         ..MapIndexParams::default()
     };
     let icp = std::cell::RefCell::new(Icp::new(IcpParams::default()).unwrap());
-    let mut runner = TestRunner::new_with_rng(
-        Config {
-            cases: 8,
-            failure_persistence: None,
-            max_shrink_iters: 0,
-            ..Config::default()
-        },
-        TestRng::deterministic_rng(RngAlgorithm::ChaCha),
-    );
+    let mut runner = fixed_runner(8);
     runner
         .run(&(0.5..w.sim.config.duration_s - 0.5), |t| {
             let (a, ta) = frame_with_leaf(w, t, Frame::NoiseOff, 1, 0.02);
