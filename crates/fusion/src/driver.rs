@@ -191,8 +191,6 @@ struct InFlight {
     processing_ns: u64,
 }
 
-/// Runs `seq` through `loc`. `clock` returns a monotonic nanosecond reading (use a constant
-/// in tests); `progress` is called about 100 times.
 /// A sequence's frames by position: stamps known up front, clouds loaded when the driver
 /// reaches them, so a recording on disk need not fit in memory.
 pub trait FrameSource {
@@ -219,7 +217,7 @@ impl FrameSource for &[CloudFrame] {
     }
 }
 
-/// An in-memory sequence through [`run_frames`].
+/// Runs an in-memory `seq` through `loc` (see [`run_frames`]).
 pub fn run<F: FrameFilter, R: Registrar>(
     loc: &mut Localizer<F, R>,
     seq: &Sequence,
@@ -232,8 +230,9 @@ pub fn run<F: FrameFilter, R: Registrar>(
         .expect("frames in memory always load")
 }
 
-/// The IMU stream and the frames, in timestamp order (see the module docs). Fails only when
-/// a frame cannot be loaded.
+/// Runs the IMU stream and the frames through `loc` in timestamp order (see the module docs).
+/// `clock` returns a monotonic nanosecond reading (use a constant in tests); `progress` is
+/// called about 100 times. Fails only when a frame cannot be loaded.
 pub fn run_frames<F: FrameFilter, R: Registrar, S: FrameSource>(
     loc: &mut Localizer<F, R>,
     imu: &[ImuRecord],
