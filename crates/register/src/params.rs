@@ -211,7 +211,6 @@ pub struct IcpParams {
     /// Restarts after a doubtful fit far from the start ([`Rescue`]); never after a good fit
     /// or near the start, so tracking frames pay nothing. Only with the inlier-ratio verdict
     /// on (`min_inlier_ratio > 0`). `None` = off (PCL).
-    #[serde(default)]
     pub rescue: Option<Rescue>,
     pub covariance: CovarianceParams,
     /// Information condition number above which the result is flagged degenerate.

@@ -437,6 +437,15 @@ fn collinear_correspondences_are_a_degenerate_svd_error() {
 }
 
 #[test]
+fn a_missing_parameter_takes_its_default() {
+    // A config section that leaves keys out gets IcpParams::default() for them, the rescue
+    // included (a field-level `default` would have made it None, i.e. off).
+    let p: IcpParams = serde_json::from_str("{}").unwrap();
+    assert_eq!(p, IcpParams::default());
+    assert!(p.rescue.is_some());
+}
+
+#[test]
 fn invalid_parameters_are_rejected_by_name() {
     let cases: [(IcpParams, &str); 13] = [
         (
