@@ -331,12 +331,7 @@ fn corridor(seed: u64) -> Row {
         .chain(&r.frames)
         .find_map(|f| f.weakest_direction)
         .map(|w| Vector6::from_column_slice(&w));
-    let tail: Vec<_> = r
-        .estimates
-        .iter()
-        .zip(&sim.sequence.ground_truth)
-        .filter(|(e, _)| e.t.as_secs_f64() > 0.5)
-        .collect();
+    let tail = simrun::after(&r, &sim, 0.5);
     let share = |s: TrackingState| {
         100.0 * tail.iter().filter(|(e, _)| e.state == s).count() as f64 / tail.len() as f64
     };

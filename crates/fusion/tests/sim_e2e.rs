@@ -229,12 +229,7 @@ fn corridor_is_degraded_with_the_weak_direction_within_three_sigma() {
         "{} partial",
         partial.len()
     );
-    let tail: Vec<_> = r
-        .estimates
-        .iter()
-        .zip(&sim.sequence.ground_truth)
-        .filter(|(e, _)| e.t.as_secs_f64() > 0.5)
-        .collect();
+    let tail = simrun::after(&r, &sim, 0.5);
     let tracking = tail
         .iter()
         .filter(|(e, _)| e.state == TrackingState::Tracking)

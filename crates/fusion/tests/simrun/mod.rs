@@ -59,6 +59,22 @@ pub fn run(sim: &SimOutput, p: &LocalizerParams, latency_s: f64, what: &str) -> 
     r
 }
 
+/// Each estimate after `from_s` with the ground truth at its stamp.
+pub fn after<'a>(
+    r: &'a RunResult,
+    sim: &'a SimOutput,
+    from_s: f64,
+) -> Vec<(
+    &'a maploc_fusion::PoseEstimate,
+    &'a maploc_geom::StampedPose,
+)> {
+    r.estimates
+        .iter()
+        .zip(&sim.sequence.ground_truth)
+        .filter(|(e, _)| e.t.as_secs_f64() > from_s)
+        .collect()
+}
+
 /// Position (m) and rotation (rad) error of every estimate, with its time (s).
 pub fn per_sample_errors(r: &RunResult, sim: &SimOutput) -> Vec<(f64, f64, f64)> {
     r.estimates
