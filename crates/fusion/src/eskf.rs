@@ -67,6 +67,19 @@ pub struct ImuInput {
     pub gyro: Vector3<f64>,
 }
 
+impl ImuInput {
+    /// The input for the interval between two samples: their mean. Holding either endpoint
+    /// instead shifts the integrated motion by half a sample period (2 ms at 250 Hz), which
+    /// is a velocity error of 2 ms x the change in acceleration: millimetres per second in a
+    /// figure-eight, and millimetres after a 300 ms prediction.
+    pub fn interval(from: &ImuInput, to: &ImuInput) -> ImuInput {
+        ImuInput {
+            accel: (from.accel + to.accel) * 0.5,
+            gyro: (from.gyro + to.gyro) * 0.5,
+        }
+    }
+}
+
 /// Noise model, fixed for a run.
 #[derive(Copy, Clone, Debug, PartialEq)]
 pub struct Model {
@@ -90,19 +103,23 @@ impl Model {
 
     /// Propagates nominal state and covariance to time `t` with one measurement held constant
     /// over the interval (a no-op when `t` is not after the state's time). Allocation-free.
+    /// The specific force is rotated into MAP at the interval's mid-rotation: at the start
+    /// rotation, a 120 deg/s yaw turns a horizontal acceleration by 0.24 deg too few per
+    /// 4 ms step, a lag like the one [`ImuInput::interval`] removes.
     pub fn propagate_to(&self, f: &mut Filter, m: &ImuInput, t: MonoTime) {
         let dt = t.secs_since(f.x.t);
         if dt <= 0.0 {
             return;
         }
         let x = &mut f.x;
-        let r = x.q.to_rotation_matrix().into_inner();
         let a_b = m.accel - x.ba;
         let w = m.gyro - x.bg;
+        let d_rot = UnitQuaternion::from_scaled_axis(w * dt);
+        let half_rot = UnitQuaternion::from_scaled_axis(w * (0.5 * dt));
+        let r = (x.q * half_rot).to_rotation_matrix().into_inner();
         let a_w = r * a_b + x.g;
         x.p += x.v * dt + a_w * (0.5 * dt * dt);
         x.v += a_w * dt;
-        let d_rot = UnitQuaternion::from_scaled_axis(w * dt);
         x.q *= d_rot;
         x.q.renormalize_fast();
 
@@ -389,6 +406,27 @@ mod tests {
         }
         assert!((f.x.p.x - 0.5).abs() < 1e-9, "{}", f.x.p.x);
         assert!((f.x.v.x - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_steady_turn_rotates_the_acceleration_at_mid_step() {
+        // Yawing at 2 rad/s (115 deg/s) with 2 m/s^2 forward for about a quarter turn: the MAP
+        // acceleration turns with the rig, v = (a / w) (sin wT, 1 - cos wT), about (1, 1) m/s.
+        // Rotating each 4 ms step's force at the step's start rotation lags by half a step:
+        // 6 mm/s off here.
+        let (model, mut f) = filter_at_rest();
+        let (a, w) = (2.0, 2.0);
+        let m = ImuInput {
+            accel: Vector3::new(a, 0.0, 9.81),
+            gyro: Vector3::new(0.0, 0.0, w),
+        };
+        let steps = 196; // 0.784 s, 4 ms each
+        for k in 1..=steps {
+            model.propagate_to(&mut f, &m, MonoTime::from_millis_f64(4.0 * k as f64));
+        }
+        let t = steps as f64 * 0.004;
+        let want = Vector3::new((w * t).sin(), 1.0 - (w * t).cos(), 0.0) * (a / w);
+        assert!((f.x.v - want).norm() < 1e-5, "{:?} vs {want:?}", f.x.v);
     }
 
     #[test]

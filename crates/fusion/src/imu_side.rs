@@ -52,7 +52,8 @@ struct EskfEstimator {
     model: Model,
     f: Filter,
     hist: History,
-    last_input: Option<ImuInput>,
+    /// The newest sample as the filter uses it (the next interval's start).
+    last_sample: Option<ImuInput>,
     /// The state right after the latest correction (it sits between history entries).
     last_corrected: Option<Filter>,
 }
@@ -162,7 +163,7 @@ impl ImuSide {
                         ),
                     },
                     hist: History::new(params.eskf.history_len),
-                    last_input: None,
+                    last_sample: None,
                     last_corrected: None,
                 }))
             }
@@ -250,16 +251,22 @@ impl ImuSide {
         self.latest = Some(t);
         match &mut self.est {
             Estimator::Eskf(e) => {
-                let input = ImuInput {
+                let sample = ImuInput {
                     accel: r.sample.accel,
                     gyro: r.sample.gyro,
                 };
-                if e.last_input.is_none() {
-                    e.f.x.t = t;
-                } else {
-                    e.model.propagate_to(&mut e.f, &input, t);
-                }
-                e.last_input = Some(input);
+                let input = match e.last_sample {
+                    Some(prev) => {
+                        let input = ImuInput::interval(&prev, &sample);
+                        e.model.propagate_to(&mut e.f, &input, t);
+                        input
+                    }
+                    None => {
+                        e.f.x.t = t;
+                        sample
+                    }
+                };
+                e.last_sample = Some(sample);
                 e.hist.push(Entry { input, filter: e.f });
             }
             Estimator::Thesis(th) => {
@@ -484,7 +491,7 @@ fn base_at(e: &EskfEstimator, t: MonoTime) -> Option<Filter> {
         let input = if k + 1 < e.hist.len() {
             e.hist.get(k + 1).input
         } else {
-            e.last_input?
+            e.last_sample?
         };
         e.model.propagate_to(&mut f, &input, t);
     }
@@ -561,6 +568,39 @@ mod tests {
         p.eskf.gravity_map = Some([0.0, 0.0, 0.1]);
         let e = gravity_in_map(&p, &init).unwrap_err();
         assert!(e.contains("localizer.eskf.gravity_map"), "{e}");
+    }
+
+    #[test]
+    fn each_interval_integrates_the_mean_of_its_two_samples() {
+        // A level rig whose forward acceleration rises at 1 m/s^3, sampled at 250 Hz for 1 s:
+        // v = 0.5 m/s. The interval mean integrates a linear acceleration exactly; holding the
+        // newer sample would end 2 mm/s fast (half a sample period x 1 m/s^3 x 1 s).
+        let g = 9.80665;
+        let mut r = [rest(Vector3::new(0.0, 0.0, g))];
+        r[0].sample.gyro = Vector3::zeros(); // no gyro bias to learn
+        let init = Init {
+            origin: Pose::identity(),
+            rest: &r,
+            fallback_rest: &[],
+        };
+        let mut side = ImuSide::new(&LocalizerParams::default(), &init).unwrap();
+        let mut last = None;
+        for k in 0..=250 {
+            let t = k as f64 * 0.004;
+            let rec = ImuRecord {
+                sample: ImuSample {
+                    t: MonoTime::from_millis_f64(t * 1e3),
+                    accel: Vector3::new(t, 0.0, g),
+                    gyro: Vector3::zeros(),
+                    mag: None,
+                },
+                orientation: nalgebra::UnitQuaternion::identity(),
+            };
+            last = Some(side.on_imu(&rec));
+        }
+        let v = last.unwrap().velocity_map;
+        assert!((v.x - 0.5).abs() < 1e-9, "{v:?}");
+        assert!(v.y.abs() < 1e-12 && v.z.abs() < 1e-9, "{v:?}");
     }
 
     #[test]

@@ -158,15 +158,14 @@ fn delayed_fixes_100_and_300_ms() {
         lat[1] * 100.0,
         an * 100.0
     );
-    // Requirement: within 10 % of zero latency at 100 and 300 ms. Not met (0.10 / 0.19 /
-    // 0.55 cm on this seed), and not by the delay handling, which is exact (localizer_doubles:
+    // Requirement: within 10 % of zero latency at 100 and 300 ms. Not met (0.10 / 0.16 /
+    // 0.49 cm on this seed), and not by the delay handling, which is exact (localizer_doubles:
     // a_late_fix_gives_the_same_state_at_its_capture_time_as_a_prompt_one): the written
     // estimate is causal, so at latency L every estimate is an IMU prediction L to L + 33 ms
-    // past its last fix. The filter's own mean position sigma grows by about the same factors
-    // (1.5x at 100 ms, 3.6x at 300 ms) as the ATE. In a 3 s flight the accelerometer bias
-    // along the horizontal is not yet separable from the map's tilt (that needs yaw), so the
-    // prediction carries ~0.05 m/s^2: ~2 mm after 300 ms, against a 1 mm ATE. These bounds
-    // catch regressions.
+    // past its last fix, and it carries the velocity and calibration errors the fixes leave.
+    // In a 3 s flight the horizontal accelerometer bias is not yet separable from the map's
+    // tilt (that needs yaw). Even with the biases and gravity known exactly, 300 ms costs
+    // 1.3x on an 8 s flight (1.2x with a noiseless IMU). These bounds catch regressions.
     assert!(lat[0] <= a0 * 1.8 + 0.0005, "100 ms: {} vs {a0}", lat[0]);
     assert!(lat[1] <= 0.01, "300 ms: {}", lat[1]);
     assert!(
