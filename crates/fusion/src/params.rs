@@ -192,8 +192,9 @@ pub struct MeasurementParams {
     /// Multiplies the registration covariance (raw (J^T J)^-1 * s^2 is too confident:
     /// residuals are correlated and the map itself is noisy). With the floors below, the
     /// default is calibrated on the simulator's full matrix (four trajectories x five seeds,
-    /// noise densities 2x off): position NEES inside its 95 % band on 18 of the 20 flights,
-    /// one over- and one under-confident.
+    /// noise densities 2x too small): position NEES inside its 95 % band on 16 of the 20
+    /// flights; two figure-eights are just under-confident, a hover and an aggressive
+    /// flight over-confident.
     pub covariance_inflation: f64,
     /// Floor 1-sigma added to every fix: rotation (rad) and translation (m).
     pub floor_sigma_rotation: f64,

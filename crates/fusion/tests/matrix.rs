@@ -14,7 +14,7 @@
 //! A measurement, not a gate: the only assertions are sanity checks. A run that errors or
 //! panics fails the command, naming its case and seed, after the tables of the others.
 //! Conditions are those of `sim_e2e.rs`: tilted map, origin perturbed by 5 cm / 3 deg, ESKF
-//! noise densities 2x the simulated ones, 160x120 depth, same sequence lengths.
+//! noise densities half the simulated ones, 160x120 depth, same sequence lengths.
 
 use std::fmt::Write as _;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -172,20 +172,44 @@ const DELAY_COLS: &[Col] = &[
 /// Emulated processing latency 0 / 100 / 300 ms, and the late fix applied as if current
 /// (delay compensation off) at 100 and 300 ms: the CI's 3 s flight, ATE from 0.5 s on.
 fn delayed_fixes(seed: u64) -> Row {
-    delayed(seed, 3.0, 0.5)
+    delayed(seed, 3.0, 0.5, false)
 }
 
 /// The same on an 8 s flight from 2 s on, once the filter has separated the accelerometer
 /// bias from the map's tilt (that takes the flight's first turns).
 fn delayed_fixes_converged(seed: u64) -> Row {
-    delayed(seed, 8.0, 2.0)
+    delayed(seed, 8.0, 2.0, false)
 }
 
-fn delayed(seed: u64, secs: f64, from_s: f64) -> Row {
+/// As [`delayed_fixes_converged`] with the calibration known: the origin exact, an IMU
+/// without turn-on biases or bias walk, and the filter told so. What is left of the latency
+/// cost comes from the velocity the fixes' noise leaves: a bound for case 11.
+fn delayed_fixes_calibration_known(seed: u64) -> Row {
+    delayed(seed, 8.0, 2.0, true)
+}
+
+fn delayed(seed: u64, secs: f64, from_s: f64, calibration_known: bool) -> Row {
     let what = "delayed fixes";
-    let cfg = config(TrajectoryKind::Figure8, secs, seed);
+    let mut cfg = config(TrajectoryKind::Figure8, secs, seed);
+    if calibration_known {
+        cfg.origin_error = None;
+        let n = &mut cfg.imu.noise;
+        n.accel_turn_on_bias_mps2 = 0.0;
+        n.gyro_turn_on_bias_radps = 0.0;
+        n.accel_bias_walk = 0.0;
+        n.gyro_bias_walk = 0.0;
+    }
     let sim = sim(&cfg, what);
-    let p = eskf(&cfg);
+    let mut p = eskf(&cfg);
+    if calibration_known {
+        let e = &mut p.eskf;
+        e.gravity_magnitude = cfg.imu.gravity_mps2;
+        e.initial_sigma_rotation = 0.01f64.to_radians();
+        e.initial_sigma_accel_bias = 1e-5;
+        e.initial_sigma_gyro_bias = 1e-7;
+        e.accel_bias_random_walk = 1e-7;
+        e.gyro_bias_random_walk = 1e-9;
+    }
     let naive = LocalizerParams {
         eskf: maploc_fusion::params::EskfParams {
             delay_compensation: false,
@@ -627,6 +651,12 @@ fn cases() -> Vec<Case> {
         "Delayed fixes after convergence, Figure8 8 s: as case 5, ATE (cm) from 2 s",
         DELAY_COLS,
         delayed_fixes_converged,
+    ));
+    v.push(fixed(
+        "Delayed fixes with the calibration known (origin exact, no IMU biases, the filter \
+         told so), Figure8 8 s: as case 11, the bound the fixes' noise sets",
+        DELAY_COLS,
+        delayed_fixes_calibration_known,
     ));
     v
 }

@@ -1,6 +1,6 @@
 //! Simulator -> localizer (real filter chain and ICP) end to end, in memory, on short
 //! reduced-resolution sequences, one seed per case. Conditions are not the simulator's truth:
-//! the origin is perturbed (5 cm / 3 deg) and the ESKF noise densities are 2x the simulated.
+//! the origin is perturbed (5 cm / 3 deg) and the ESKF noise densities are half the simulated.
 
 mod simrun;
 use simrun::{config, effective_samples, errors, eskf, mean_nees};

@@ -9,7 +9,7 @@ use maploc_fusion::params::Extrinsic;
 use maploc_fusion::LocalizerParams;
 use maploc_sim::{simulate, MapTilt, OriginError, SimConfig, SimOutput, TrajectoryKind};
 
-/// How far off the configured noise densities are from the simulated ones .
+/// How far off the configured noise densities are from the simulated ones (2x too small).
 pub const OFF: f64 = 0.5;
 
 pub fn config(trajectory: TrajectoryKind, secs: f64, seed: u64) -> SimConfig {
@@ -24,7 +24,8 @@ pub fn sim(cfg: &SimConfig, what: &str) -> SimOutput {
     simulate(cfg).unwrap_or_else(|e| panic!("{what}, seed {}: simulate: {e}", cfg.seed))
 }
 
-/// ESKF parameters for a simulated rig: the rig as configured, noise densities 2x off.
+/// ESKF parameters for a simulated rig: the rig as configured, noise densities half the
+/// simulated ones.
 pub fn eskf(cfg: &SimConfig) -> LocalizerParams {
     let mut p = LocalizerParams::default();
     p.rig.t_imu_cam = Extrinsic::from_pose(&cfg.t_imu_cam);
