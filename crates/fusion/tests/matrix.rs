@@ -408,12 +408,7 @@ fn other_rig(seed: u64) -> Row {
         &base,
         0.5,
     );
-    let mut cfg = base_cfg.clone();
-    cfg.t_imu_cam = maploc_geom::Pose::from_parts(
-        nalgebra::Translation3::new(0.05, 0.03, -0.04),
-        nalgebra::UnitQuaternion::from_euler_angles(0.04, -0.06, 0.05),
-    ) * cfg.t_imu_cam;
-    cfg.camera.time_offset_s = 0.02;
+    let cfg = simrun::other_rig(&base_cfg);
     let other = sim(&cfg, what);
     let (a_right, _) = errors(
         &run(&other, &eskf(&cfg), 0.0, "other rig: configured"),

@@ -265,12 +265,7 @@ fn extrinsic_and_time_offset_configured_right_match_the_default_rig() {
     let base_cfg = config(TrajectoryKind::Figure8, 2.5, 27);
     let base = simulate(&base_cfg).unwrap();
     let (a_base, _) = errors(&run(&base, &eskf(&base_cfg), 0.0), &base, 0.5);
-    let mut cfg = base_cfg.clone();
-    cfg.t_imu_cam = maploc_geom::Pose::from_parts(
-        nalgebra::Translation3::new(0.05, 0.03, -0.04),
-        nalgebra::UnitQuaternion::from_euler_angles(0.04, -0.06, 0.05),
-    ) * cfg.t_imu_cam;
-    cfg.camera.time_offset_s = 0.02;
+    let cfg = simrun::other_rig(&base_cfg);
     let sim = simulate(&cfg).unwrap();
     let (a_right, _) = errors(&run(&sim, &eskf(&cfg), 0.0), &sim, 0.5);
     let (a_wrong, _) = errors(&run(&sim, &eskf(&base_cfg), 0.0), &sim, 0.5);

@@ -224,6 +224,18 @@ pub fn kidnap_config(seed: u64) -> SimConfig {
     cfg
 }
 
+/// The other-rig case: `base` with the extrinsic off by about 7 cm / 5 deg and a 20 ms
+/// camera time offset.
+pub fn other_rig(base: &SimConfig) -> SimConfig {
+    let mut cfg = base.clone();
+    cfg.t_imu_cam = maploc_geom::Pose::from_parts(
+        nalgebra::Translation3::new(0.05, 0.03, -0.04),
+        nalgebra::UnitQuaternion::from_euler_angles(0.04, -0.06, 0.05),
+    ) * cfg.t_imu_cam;
+    cfg.camera.time_offset_s = 0.02;
+    cfg
+}
+
 /// The wrong-origin case: a 2 s figure-eight whose origin is 30 cm / 20 deg off, and the
 /// ESKF started under a matching initial covariance (so it acquires by multi-start).
 pub fn wrong_origin_case(seed: u64) -> (SimConfig, LocalizerParams) {
