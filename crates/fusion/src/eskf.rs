@@ -114,8 +114,8 @@ impl Model {
         let x = &mut f.x;
         let a_b = m.accel - x.ba;
         let w = m.gyro - x.bg;
-        let d_rot = UnitQuaternion::from_scaled_axis(w * dt);
         let half_rot = UnitQuaternion::from_scaled_axis(w * (0.5 * dt));
+        let d_rot = half_rot * half_rot;
         let r = (x.q * half_rot).to_rotation_matrix().into_inner();
         let a_w = r * a_b + x.g;
         x.p += x.v * dt + a_w * (0.5 * dt * dt);
