@@ -9,6 +9,7 @@ use maploc_fusion::driver::{self, DriverParams, RunResult};
 use maploc_fusion::{Init, Localizer, LocalizerParams, Mode, TrackingState};
 use maploc_geom::pose::{exp, right_difference};
 use maploc_geom::{Pose, Sequence, Vector6};
+use nalgebra::Vector3;
 
 fn params(mode: Mode) -> LocalizerParams {
     // Noise densities 2x off the simulated ones (Noise::default).
@@ -124,9 +125,9 @@ fn delayed_fixes_are_compensated_and_applying_them_as_current_is_worse() {
     let seq = sequence(&f, 6.0, 250.0, 30.0, &Noise::default(), 5);
     let p = params(Mode::Eskf);
     let (a0, _) = errors(&run(&p, &seq, FakeIcp::new(f, 6), 0.0), &f, 0.5);
-    // With independent fix noise, 300 ms of open-loop prediction costs accuracy that no
-    // compensation can recover (the velocity error integrates). The 10 % requirement is checked
-    // on the simulator (tests/sim_e2e.rs), whose fix errors are correlated as real ones are.
+    // 300 ms of open-loop prediction costs accuracy that no compensation can recover (the
+    // velocity error integrates): see latency_costs_what_the_optimal_filter_predicts_....
+    // These bounds catch a broken delay path.
     for (lat, bound) in [(0.1, a0 * 1.5), (0.3, 0.02)] {
         let r = run(&p, &seq, FakeIcp::new(f, 6), lat);
         let (a, _) = errors(&r, &f, 0.5);
@@ -138,6 +139,98 @@ fn delayed_fixes_are_compensated_and_applying_them_as_current_is_worse() {
     let r = run(&naive, &seq, FakeIcp::new(f, 6), 0.1);
     let (a, _) = errors(&r, &f, 0.5);
     assert!(a > 1.5 * a0, "as-if-current {a} vs compensated {a0}");
+}
+
+/// The latency cost no causal estimator avoids, per axis: the steady-state Kalman filter of a
+/// double integrator driven by accelerometer noise of density `sqrt(q)`, with position fixes
+/// of variance `sigma2` every `period` seconds. A prediction `tau` past a fix has variance
+/// `[1 tau] P [1 tau]^T + q tau^3 / 3` (`P` the position-velocity covariance after the fix);
+/// the written estimate is `latency` to `latency + period` past its last fix. Returns the
+/// ratio of its RMS error to that at zero latency. (Continuous-time, the ratio is
+/// `sqrt(1 + sqrt(2) w L + (w L)^2)` with the bandwidth `w = (q / (sigma2 period))^(1/4)`.)
+fn optimal_latency_ratio(q: f64, sigma2: f64, period: f64, latency: f64) -> f64 {
+    use nalgebra::{Matrix2, RowVector2, Vector2};
+    let t = period;
+    let f = Matrix2::new(1.0, t, 0.0, 1.0);
+    let qd = Matrix2::new(t.powi(3) / 3.0, t * t / 2.0, t * t / 2.0, t) * q;
+    let mut p = Matrix2::identity();
+    for _ in 0..10_000 {
+        let prior = f * p * f.transpose() + qd;
+        let gain = prior.column(0) / (prior[(0, 0)] + sigma2);
+        p = (Matrix2::identity() - gain * RowVector2::new(1.0, 0.0)) * prior;
+    }
+    let var = |tau: f64| {
+        let h = Vector2::new(1.0, tau);
+        (h.transpose() * p * h)[(0, 0)] + q * tau.powi(3) / 3.0
+    };
+    let mean_over_period = |from: f64| {
+        let n = 64;
+        (0..n)
+            .map(|i| var(from + period * (i as f64 + 0.5) / n as f64))
+            .sum::<f64>()
+            / n as f64
+    };
+    (mean_over_period(latency) / mean_over_period(0.0)).sqrt()
+}
+
+#[test]
+fn latency_costs_what_the_optimal_filter_predicts_and_more_than_ten_percent_at_300_ms() {
+    // Calibration known (no biases, exact origin, the filter told so), noise densities exact,
+    // fixes white with their true covariance and an attitude the fixes pin: the translation
+    // axes are the filter above. Measured from 5 s (steady state) of a 30 s figure-eight.
+    let f = Flight::figure_eight();
+    let noise = Noise {
+        accel: 2.0e-3,
+        gyro: 2.0e-5,
+        accel_bias: Vector3::zeros(),
+        gyro_bias: Vector3::zeros(),
+    };
+    let seq = sequence(&f, 30.0, 250.0, 30.0, &noise, 21);
+    let mut p = params(Mode::Eskf);
+    let e = &mut p.eskf;
+    e.accel_noise_density = noise.accel;
+    e.gyro_noise_density = noise.gyro;
+    e.initial_sigma_rotation = 1e-4;
+    e.initial_sigma_accel_bias = 1e-6;
+    e.initial_sigma_gyro_bias = 1e-8;
+    e.accel_bias_random_walk = 1e-9;
+    e.gyro_bias_random_walk = 1e-11;
+    p.measurement.floor_sigma_translation = 1e-6;
+    p.measurement.floor_sigma_rotation = 1e-7;
+    let sigma = 0.004;
+    let icp = || {
+        let mut icp = FakeIcp::new(f, 22);
+        icp.sigma_trans = sigma;
+        icp.sigma_rot = 1e-4;
+        icp
+    };
+    let ate = |latency: f64| {
+        let r = run(&p, &seq, icp(), latency);
+        assert_eq!(r.lost_samples(), 0, "latency {latency}");
+        errors(&r, &f, 5.0).0
+    };
+    let a0 = ate(0.0);
+    let (q, period) = (noise.accel.powi(2), 1.0 / 30.0);
+    for latency in [0.1, 0.3] {
+        let measured = ate(latency) / a0;
+        let bound = optimal_latency_ratio(q, sigma * sigma, period, latency);
+        // The discrete filter agrees with the continuous-time closed form.
+        let wl = (q / (sigma * sigma * period)).powf(0.25) * latency;
+        let closed_form = (1.0 + 2f64.sqrt() * wl + wl * wl).sqrt();
+        assert!(
+            (bound / closed_form - 1.0).abs() < 0.02,
+            "{bound} vs {closed_form}"
+        );
+        println!("latency {latency} s: ATE ratio {measured:.3}, optimal filter {bound:.3}");
+        // No filter beats the bound; the ESKF (3D, attitude and all) stays within 12 % of it
+        // (seeds 1-13: 0-3 % at 100 ms, 2-9 % at 300 ms).
+        assert!(
+            (0.97..1.12).contains(&(measured / bound)),
+            "latency {latency}: {measured} vs {bound}"
+        );
+    }
+    // The localizer's requirement (within 10 % at 300 ms) asks for less than this bound.
+    assert!(optimal_latency_ratio(q, sigma * sigma, period, 0.3) > 1.1);
 }
 
 #[test]
