@@ -183,7 +183,8 @@ fn delayed_fixes_converged(seed: u64) -> Row {
 
 /// As [`delayed_fixes_converged`] with the calibration known: the origin exact, an IMU
 /// without turn-on biases or bias walk, and the filter told so. What is left of the latency
-/// cost comes from the velocity the fixes' noise leaves: a bound for case 11.
+/// cost comes from the velocity the fixes' and the IMU's noise leave (the optimal filter's
+/// share of it: `optimal_latency_ratio` in localizer_doubles.rs).
 fn delayed_fixes_calibration_known(seed: u64) -> Row {
     delayed(seed, 8.0, 2.0, true)
 }
@@ -649,7 +650,7 @@ fn cases() -> Vec<Case> {
     ));
     v.push(fixed(
         "Delayed fixes with the calibration known (origin exact, no IMU biases, the filter \
-         told so), Figure8 8 s: as case 11, the bound the fixes' noise sets",
+         told so), Figure8 8 s: as case 11, the cost left without a calibration to learn",
         DELAY_COLS,
         delayed_fixes_calibration_known,
     ));
