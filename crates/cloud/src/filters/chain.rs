@@ -499,23 +499,32 @@ mod tests {
             })
             .collect();
         let input = PointCloud::organized(w, h, pts).unwrap();
-        for edge in [None, Some(EdgeFilterParams::default())] {
+        // One point 20 km out: beyond the packed keys' range (2^20 voxels), so the voxel grid
+        // takes its general path.
+        let mut far = input.clone();
+        far.points[w as usize * 20 + 7].x = 2.0e4;
+        // A leaf the grid cannot use (it copies the points).
+        let cases = [(&input, 0.01), (&far, 0.01), (&input, 0.0)];
+        for (edge, (input, leaf)) in [None, Some(EdgeFilterParams::default())]
+            .into_iter()
+            .flat_map(|e| cases.iter().map(move |c| (e, *c)))
+        {
             let params = FilterChainParams {
                 edge,
-                voxel_leaf_m: Some(0.01),
+                voxel_leaf_m: Some(leaf),
                 sor: None,
                 ror: None,
             };
             let mut fused = PointCloud::new();
-            let r = FilterChain::new(params.clone()).apply(&input, &mut fused);
+            let r = FilterChain::new(params.clone()).apply(input, &mut fused);
             let mut stepwise = PointCloud::new();
             let (nan, edges) = match edge {
-                Some(e) => EdgeFilter::new(e).apply_and_remove_nan(&input, &mut stepwise),
-                None => (remove_nan(&input, &mut stepwise), 0),
+                Some(e) => EdgeFilter::new(e).apply_and_remove_nan(input, &mut stepwise),
+                None => (remove_nan(input, &mut stepwise), 0),
             };
             let mut expected = PointCloud::new();
-            VoxelGrid::new(0.01).apply(&stepwise, &mut expected);
-            assert_eq!(fused.points, expected.points, "edge {edge:?}");
+            VoxelGrid::new(leaf).apply(&stepwise, &mut expected);
+            assert_eq!(fused.points, expected.points, "edge {edge:?}, leaf {leaf}");
             assert_eq!(r.step(Step::Nan).unwrap().removed(), nan);
             assert_eq!(r.step(Step::Edge).map_or(0, |s| s.removed()), edges);
             assert!(nan > 0 && (edge.is_none() || edges > 0));
