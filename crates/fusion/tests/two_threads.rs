@@ -9,12 +9,11 @@ mod simrun;
 use std::collections::VecDeque;
 
 use crossbeam_channel::bounded;
-use maploc_fusion::driver::{self, DriverParams};
 use maploc_fusion::engine::{build_localizer, EngineParams};
 use maploc_fusion::{Correction, PoseEstimate};
 use maploc_geom::MonoTime;
 use maploc_sim::{simulate, TrajectoryKind};
-use simrun::{config, eskf};
+use simrun::{config, eskf, run};
 
 #[test]
 fn the_halves_on_two_threads_give_the_replay_estimates() {
@@ -24,18 +23,7 @@ fn the_halves_on_two_threads_give_the_replay_estimates() {
     let latency_s: f64 = 0.1;
     let latency_ns = (latency_s * 1e9).round() as i64;
 
-    let mut reference =
-        build_localizer(&p, &EngineParams::default(), &sim.map, &sim.sequence).expect("localizer");
-    let want = driver::run(
-        &mut reference,
-        &sim.sequence,
-        &DriverParams {
-            latency_s,
-            single_worker: false,
-        },
-        &mut || 0,
-        &mut |_| {},
-    );
+    let want = run(&sim, &p, latency_s, "replay's driver");
 
     let loc =
         build_localizer(&p, &EngineParams::default(), &sim.map, &sim.sequence).expect("localizer");
