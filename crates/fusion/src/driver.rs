@@ -28,6 +28,46 @@ pub struct DriverParams {
     pub single_worker: bool,
 }
 
+impl DriverParams {
+    /// The emulated latency in whole nanoseconds (negative counts as zero).
+    pub fn latency_nanos(&self) -> i64 {
+        (self.latency_s.max(0.0) * 1e9).round() as i64
+    }
+}
+
+/// What comes next before the IMU sample at `t`, in the driver's order of events.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Next {
+    /// Apply the oldest correction in flight.
+    Apply,
+    /// Hand the next frame (by capture time) to the cloud side.
+    Start,
+    /// Nothing is due: feed the sample.
+    Sample,
+}
+
+/// The driver's order of events, for anyone who must reproduce a replay (a threaded runner,
+/// the tests): the oldest correction in flight (due at `due`) is applied before the sample at
+/// `t` once it is due before `t`, unless a frame captured before it is still to be handed over
+/// (`next_capture`); otherwise that frame is started once `t` has reached its capture time. A
+/// correction due exactly at the first sample waits for it: before any IMU sample the filter
+/// has no state to correct.
+pub fn next_event(
+    due: Option<MonoTime>,
+    next_capture: Option<MonoTime>,
+    t: MonoTime,
+    first_sample: bool,
+) -> Next {
+    let complete_first = due.is_some_and(|r| next_capture.is_none_or(|c| r <= c));
+    if complete_first && due.is_some_and(|r| r < t || (r == t && !first_sample)) {
+        Next::Apply
+    } else if next_capture.is_some_and(|c| c <= t) {
+        Next::Start
+    } else {
+        Next::Sample
+    }
+}
+
 /// Running min / max / mean of a duration in nanoseconds.
 #[derive(Copy, Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Timing {
@@ -241,7 +281,7 @@ pub fn run_frames<F: FrameFilter, R: Registrar, S: FrameSource>(
     clock: &mut dyn FnMut() -> u64,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<RunResult, String> {
-    let latency = (params.latency_s.max(0.0) * 1e9).round() as i64;
+    let latency = params.latency_nanos();
     let capture: Vec<MonoTime> = (0..frames.len())
         .map(|i| loc.cloud.capture_time_of(frames.stamp(i)))
         .collect();
@@ -258,52 +298,49 @@ pub fn run_frames<F: FrameFilter, R: Registrar, S: FrameSource>(
         let t = rec.sample.t;
         loop {
             let next_cap = order.get(next).map(|&i| capture[i]);
-            let ready = busy.front().map(|b| b.ready);
-            let complete_first = match (ready, next_cap) {
-                (Some(r), Some(c)) => r <= c,
-                (Some(_), None) => true,
-                _ => false,
-            };
-            // A correction due at the very first sample waits for it: before any IMU sample the
-            // filter has no state to correct (the fix would be refused as not initialized).
-            if complete_first && ready.is_some_and(|r| r < t || (r == t && k > 0)) {
-                let f = busy.pop_front().expect("checked above");
-                let outcome = loc.apply_correction(&f.correction);
-                out.frames.push(log(&f, outcome.verdict, outcome.state));
-                out.timings.frame_total.add(f.processing_ns);
-                if let Some(i) = slot.take() {
-                    let frame = frames.load(i)?;
-                    busy.push_back(start(
-                        loc,
-                        frame,
-                        i,
-                        f.ready,
-                        latency,
-                        clock,
-                        &mut out.timings,
-                    ));
-                }
-            } else if next_cap.is_some_and(|c| c <= t) {
-                let i = order[next];
-                next += 1;
-                if params.single_worker && !busy.is_empty() {
-                    if slot.replace(i).is_some() {
-                        out.frames_dropped += 1;
+            let due = busy.front().map(|b| b.ready);
+            match next_event(due, next_cap, t, k == 0) {
+                Next::Apply => {
+                    let f = busy
+                        .pop_front()
+                        .expect("Apply only with a correction in flight");
+                    let outcome = loc.apply_correction(&f.correction);
+                    out.frames.push(log(&f, outcome.verdict, outcome.state));
+                    out.timings.frame_total.add(f.processing_ns);
+                    if let Some(i) = slot.take() {
+                        let frame = frames.load(i)?;
+                        busy.push_back(start(
+                            loc,
+                            frame,
+                            i,
+                            f.ready,
+                            latency,
+                            clock,
+                            &mut out.timings,
+                        ));
                     }
-                } else {
-                    let frame = frames.load(i)?;
-                    busy.push_back(start(
-                        loc,
-                        frame,
-                        i,
-                        capture[i],
-                        latency,
-                        clock,
-                        &mut out.timings,
-                    ));
                 }
-            } else {
-                break;
+                Next::Start => {
+                    let i = order[next];
+                    next += 1;
+                    if params.single_worker && !busy.is_empty() {
+                        if slot.replace(i).is_some() {
+                            out.frames_dropped += 1;
+                        }
+                    } else {
+                        let frame = frames.load(i)?;
+                        busy.push_back(start(
+                            loc,
+                            frame,
+                            i,
+                            capture[i],
+                            latency,
+                            clock,
+                            &mut out.timings,
+                        ));
+                    }
+                }
+                Next::Sample => break,
             }
         }
         let c0 = clock();
@@ -408,6 +445,40 @@ fn log(f: &InFlight, v: Verdict, state: TrackingState) -> FrameLog {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn next_event_applies_due_corrections_first_but_never_before_an_earlier_frame() {
+        let ms = MonoTime::from_millis_f64;
+        // Due before the sample and before the next capture: apply.
+        assert_eq!(
+            next_event(Some(ms(5.0)), Some(ms(8.0)), ms(10.0), false),
+            Next::Apply
+        );
+        // A frame captured before the correction is due goes first.
+        assert_eq!(
+            next_event(Some(ms(9.0)), Some(ms(8.0)), ms(10.0), false),
+            Next::Start
+        );
+        // Due exactly at the sample: applied, except at the very first sample.
+        assert_eq!(
+            next_event(Some(ms(10.0)), None, ms(10.0), false),
+            Next::Apply
+        );
+        assert_eq!(
+            next_event(Some(ms(10.0)), None, ms(10.0), true),
+            Next::Sample
+        );
+        // Not yet due, next frame not yet captured: feed the sample.
+        assert_eq!(
+            next_event(Some(ms(12.0)), Some(ms(11.0)), ms(10.0), false),
+            Next::Sample
+        );
+        assert_eq!(
+            next_event(None, Some(ms(10.0)), ms(10.0), false),
+            Next::Start
+        );
+        assert_eq!(next_event(None, None, ms(10.0), false), Next::Sample);
+    }
     use maploc_geom::{Covariance6, Pose};
     use nalgebra::Vector3;
 

@@ -9,6 +9,7 @@ mod simrun;
 use std::collections::VecDeque;
 
 use crossbeam_channel::bounded;
+use maploc_fusion::driver::{next_event, DriverParams, Next};
 use maploc_fusion::engine::{build_localizer, EngineParams};
 use maploc_fusion::{Correction, PoseEstimate};
 use maploc_geom::MonoTime;
@@ -20,10 +21,11 @@ fn the_halves_on_two_threads_give_the_replay_estimates() {
     let cfg = config(TrajectoryKind::Figure8, 2.0, 31);
     let sim = simulate(&cfg).unwrap();
     let p = eskf(&cfg);
-    let latency_s: f64 = 0.1;
-    let latency_ns = (latency_s * 1e9).round() as i64;
-
-    let want = run(&sim, &p, latency_s, "replay's driver");
+    let params = DriverParams {
+        latency_s: 0.1,
+        single_worker: false,
+    };
+    let want = run(&sim, &p, params.latency_s, "replay's driver");
 
     let loc =
         build_localizer(&p, &EngineParams::default(), &sim.map, &sim.sequence).expect("localizer");
@@ -37,7 +39,7 @@ fn the_halves_on_two_threads_give_the_replay_estimates() {
         "frames in capture order"
     );
 
-    let got = std::thread::scope(|s| {
+    let (estimates, stats) = std::thread::scope(|s| {
         s.spawn(move || {
             for (i, predicted) in jobs {
                 let c = cloud.on_frame(&frames[i], &predicted);
@@ -46,31 +48,29 @@ fn the_halves_on_two_threads_give_the_replay_estimates() {
                 }
             }
         });
-        // The IMU thread: the driver's order of events. A frame is handed over once the IMU
-        // stream reaches its capture time; its correction is applied before the first sample
-        // after capture + latency (and before a later frame is handed over).
+        // The IMU thread, in the driver's order of events (driver::next_event).
         let mut estimates = Vec::with_capacity(sim.sequence.imu.len());
         let mut in_flight: VecDeque<MonoTime> = VecDeque::new();
         let mut next = 0;
         for (k, rec) in sim.sequence.imu.iter().enumerate() {
             let t = rec.sample.t;
             loop {
-                let ready = in_flight.front().copied();
-                let next_cap = capture.get(next).copied();
-                let complete_first = ready.is_some_and(|r| next_cap.is_none_or(|c| r <= c));
-                if complete_first && ready.is_some_and(|r| r < t || (r == t && k > 0)) {
-                    in_flight.pop_front();
-                    let c = corrections.recv().expect("cloud thread alive");
-                    imu.apply_correction(&c);
-                } else if next_cap.is_some_and(|c| c <= t) {
-                    let predicted = imu.estimate_at(capture[next]);
-                    to_cloud
-                        .send((next, predicted))
-                        .expect("cloud thread alive");
-                    in_flight.push_back(capture[next] + latency_ns);
-                    next += 1;
-                } else {
-                    break;
+                let due = in_flight.front().copied();
+                match next_event(due, capture.get(next).copied(), t, k == 0) {
+                    Next::Apply => {
+                        in_flight.pop_front();
+                        let c = corrections.recv().expect("cloud thread alive");
+                        imu.apply_correction(&c);
+                    }
+                    Next::Start => {
+                        let predicted = imu.estimate_at(capture[next]);
+                        to_cloud
+                            .send((next, predicted))
+                            .expect("cloud thread alive");
+                        in_flight.push_back(capture[next] + params.latency_nanos());
+                        next += 1;
+                    }
+                    Next::Sample => break,
                 }
             }
             estimates.push(imu.on_imu(rec));
@@ -79,7 +79,6 @@ fn the_halves_on_two_threads_give_the_replay_estimates() {
         (estimates, imu.stats().clone())
     });
 
-    let (estimates, stats) = got;
     assert_eq!(estimates.len(), want.estimates.len());
     assert_eq!(stats, want.stats);
     assert!(stats.accepted > 50, "accepted {}", stats.accepted);
