@@ -164,8 +164,9 @@ fn delayed_fixes_100_and_300_ms() {
     // estimate is causal, so at latency L every estimate is an IMU prediction L to L + 33 ms
     // past its last fix, and it carries the velocity and calibration errors the fixes leave.
     // In a 3 s flight the horizontal accelerometer bias is not yet separable from the map's
-    // tilt (that needs yaw). Even with the biases and gravity known exactly, 300 ms costs
-    // 1.3x on an 8 s flight (1.2x with a noiseless IMU). These bounds catch regressions.
+    // tilt (that needs yaw). With the calibration known, 300 ms still costs 1.5x on an 8 s
+    // flight (matrix case 12), and the optimal filter of these sensors 1.28x
+    // (localizer_doubles: optimal_latency_ratio). These bounds catch regressions.
     assert!(lat[0] <= a0 * 1.8 + 0.0005, "100 ms: {} vs {a0}", lat[0]);
     assert!(lat[1] <= 0.01, "300 ms: {}", lat[1]);
     assert!(
