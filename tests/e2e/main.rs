@@ -1,6 +1,7 @@
 //! End-to-end tests of the whole system. One module per area; add a `mod` line per file.
 
 mod binary;
+mod closed_stdout;
 mod devices_cli;
 mod eval_cli;
 mod map_prepare;

@@ -49,6 +49,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    die_quietly_on_closed_stdout();
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let result = match cli.command {
@@ -69,6 +70,18 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// `maploc eval ... | head` must end as `ls | head` does, silently. Rust ignores SIGPIPE, so a
+/// write to a closed pipe is an error and `println!` panics on it; with the default action the
+/// process ends by the signal (status 141 in a shell) at the first such write. Every subcommand
+/// today is a batch job whose output is worthless once its reader is gone. (A long-running daemon
+/// would keep ignoring it: its stdout is the journal, and UDP sends never raise SIGPIPE.)
+fn die_quietly_on_closed_stdout() {
+    // SAFETY: called first in main, before any thread exists; SIG_DFL is a valid disposition.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 
