@@ -44,7 +44,11 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         registrar: R,
         gravity_map: Vector3<f64>,
     ) -> Result<Self, String> {
-        let t = params.rig.t_imu_cam.pose()?;
+        let t = params
+            .rig
+            .t_imu_cam
+            .pose()
+            .map_err(|e| format!("camera.t_imu_cam: {e}"))?;
         let ra = &params.reacquire;
         let mut starts = Vec::new();
         let (ny, nt) = (ra.yaw_steps as i32, ra.translation_steps as i32);
@@ -139,14 +143,14 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         }
     }
 
-    /// Capture time of a frame on the IMU clock (stamp + `rig.camera_time_offset_s`).
+    /// Capture time of a frame on the IMU clock (stamp + `rig.time_offset`).
     pub fn capture_time(&self, frame: &CloudFrame) -> maploc_geom::MonoTime {
         self.capture_time_of(frame.t)
     }
 
     /// Capture time on the IMU clock of a frame stamped `stamp`.
     pub fn capture_time_of(&self, stamp: maploc_geom::MonoTime) -> maploc_geom::MonoTime {
-        stamp + (self.params.rig.camera_time_offset_s * 1e9).round() as i64
+        stamp + self.params.rig.time_offset_nanos()
     }
 
     /// One frame against the map from `predicted` (the estimate at the frame's capture time):

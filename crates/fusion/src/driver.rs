@@ -238,7 +238,7 @@ pub trait FrameSource {
     fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// Stamp of frame `i` (host clock, before `rig.camera_time_offset_s`).
+    /// Stamp of frame `i` (host clock, before `rig.time_offset`).
     fn stamp(&self, i: usize) -> MonoTime;
     /// Frame `i`; the error (which names the file) ends the run.
     fn load(&mut self, i: usize) -> Result<&CloudFrame, String>;

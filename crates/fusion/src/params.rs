@@ -3,10 +3,9 @@
 //! Units: metres, radians, seconds unless a field name says otherwise. Every struct has a
 //! `Default` that is the recommended setting and rejects unknown keys.
 
-use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use maploc_geom::Pose;
+use maploc_geom::{Rig, STANDARD_GRAVITY};
 
 /// Which estimator runs on the IMU side.
 #[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -28,81 +27,6 @@ impl std::str::FromStr for Mode {
             other => Err(format!(
                 "unknown mode '{other}': expected 'thesis' or 'eskf'"
             )),
-        }
-    }
-}
-
-/// The camera-to-IMU extrinsic `t_imu_cam` (maps CAM points into IMU coordinates).
-#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Extrinsic {
-    /// Rotation matrix, row by row (IMU_R_CAM).
-    pub rotation: [[f64; 3]; 3],
-    /// Position of the camera's optical centre in IMU coordinates, metres.
-    pub translation: [f64; 3],
-}
-
-impl Default for Extrinsic {
-    /// design.md: optical (x right, y down, z forward) -> body (x forward, y left, z up), and the
-    /// thesis text's 6 cm offset.
-    fn default() -> Self {
-        Extrinsic {
-            rotation: [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]],
-            translation: [-0.06, 0.0, 0.0],
-        }
-    }
-}
-
-impl Extrinsic {
-    /// The extrinsic as a pose; `Err` names the problem when the matrix is not a rotation.
-    pub fn pose(&self) -> Result<Pose, String> {
-        let r = &self.rotation;
-        let m = Matrix3::new(
-            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
-        );
-        let orth = (m.transpose() * m - Matrix3::identity()).norm();
-        if orth > 1e-6 || (m.determinant() - 1.0).abs() > 1e-6 {
-            return Err(format!(
-                "t_imu_cam rotation {r:?} is not a proper rotation (|R^T R - I| = {orth:.2e}, det = {:.6})",
-                m.determinant()
-            ));
-        }
-        let rot = Rotation3::from_matrix_unchecked(m);
-        Ok(Pose::from_parts(
-            Translation3::from(Vector3::from(self.translation)),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        ))
-    }
-
-    /// From a pose (used by tests and the simulator glue).
-    pub fn from_pose(p: &Pose) -> Self {
-        let m = p.rotation.to_rotation_matrix().into_inner();
-        Extrinsic {
-            rotation: [
-                [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
-                [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
-                [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
-            ],
-            translation: p.translation.vector.into(),
-        }
-    }
-}
-
-/// Rig geometry and timing the cloud side needs.
-#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RigParams {
-    pub t_imu_cam: Extrinsic,
-    /// Added to a frame's stamp to get its capture time on the IMU clock, seconds
-    /// (the camera's latency relative to the IMU; negative when frames are stamped late).
-    pub camera_time_offset_s: f64,
-}
-
-impl Default for RigParams {
-    fn default() -> Self {
-        RigParams {
-            t_imu_cam: Extrinsic::default(),
-            camera_time_offset_s: 0.0,
         }
     }
 }
@@ -153,7 +77,7 @@ impl Default for EskfParams {
             initial_sigma_velocity: 0.05,
             initial_sigma_accel_bias: 0.05,
             initial_sigma_gyro_bias: 2.0e-3,
-            gravity_magnitude: 9.80665,
+            gravity_magnitude: STANDARD_GRAVITY,
             gravity_map: None,
             initial_accel_bias: None,
             delay_compensation: true,
@@ -333,7 +257,10 @@ impl Default for ReacquireParams {
 #[serde(deny_unknown_fields, default)]
 pub struct LocalizerParams {
     pub mode: Mode,
-    pub rig: RigParams,
+    /// The camera extrinsic and time offset: `[camera]` of the configuration (one home for
+    /// them), set by whoever builds the parameters; not a `[localizer]` key.
+    #[serde(skip)]
+    pub rig: Rig,
     pub eskf: EskfParams,
     pub thesis: ThesisParams,
     pub measurement: MeasurementParams,
@@ -344,7 +271,10 @@ pub struct LocalizerParams {
 impl LocalizerParams {
     /// Checks ranges; the message names the key.
     pub fn validate(&self) -> Result<(), String> {
-        self.rig.t_imu_cam.pose()?;
+        self.rig
+            .t_imu_cam
+            .pose()
+            .map_err(|e| format!("camera.t_imu_cam: {e}"))?;
         let t = &self.thesis;
         if t.filter_size == 0 || t.filter_size > MAX_FILTER_SIZE {
             return Err(format!(
@@ -417,20 +347,11 @@ mod tests {
             .contains("localizer.gate.innovation_probability"));
         let mut p = LocalizerParams::default();
         p.rig.t_imu_cam.rotation[0][0] = 2.0;
-        assert!(p.validate().unwrap_err().contains("t_imu_cam rotation"));
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .contains("camera.t_imu_cam: rotation"));
         assert!("kalman".parse::<Mode>().unwrap_err().contains("'kalman'"));
         assert_eq!("thesis".parse::<Mode>(), Ok(Mode::Thesis));
-    }
-
-    #[test]
-    fn default_extrinsic_maps_optical_axes_to_body_axes() {
-        let t = Extrinsic::default().pose().unwrap();
-        // CAM z (forward) -> IMU x; CAM x (right) -> IMU -y; CAM y (down) -> IMU -z.
-        let r = t.rotation;
-        assert!((r * nalgebra::Vector3::z() - nalgebra::Vector3::x()).norm() < 1e-12);
-        assert!((r * nalgebra::Vector3::x() + nalgebra::Vector3::y()).norm() < 1e-12);
-        assert!((r * nalgebra::Vector3::y() + nalgebra::Vector3::z()).norm() < 1e-12);
-        let back = Extrinsic::from_pose(&t).pose().unwrap();
-        assert!(back.rotation.angle_to(&t.rotation) < 1e-12);
     }
 }

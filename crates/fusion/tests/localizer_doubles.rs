@@ -326,7 +326,7 @@ fn camera_time_offset_configured_matches_and_wrong_is_worse() {
     let late = 0.02;
     let seq = sequence_with_offset(&f, 5.0, 250.0, 30.0, &Noise::default(), 13, late);
     let mut right = params(Mode::Eskf);
-    right.rig.camera_time_offset_s = late;
+    right.rig.time_offset = late;
     let (a_right, _) = errors(&run(&right, &seq, FakeIcp::new(f, 14), 0.0), &f, 0.5);
     let (a_wrong, _) = errors(
         &run(&params(Mode::Eskf), &seq, FakeIcp::new(f, 14), 0.0),

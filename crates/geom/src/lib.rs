@@ -1,5 +1,6 @@
 //! Boundary types shared by every maploc crate: host time, poses with their perturbation
-//! convention, IMU samples, depth frames, point clouds and recorded sequences.
+//! convention, the rig (camera extrinsic, time offset, gravity), IMU samples, depth frames,
+//! point clouds and recorded sequences.
 //!
 //! Frame conventions (design.md, "Frames and conventions"):
 //! - **MAP**: the prior map's frame; *not* assumed level.
@@ -15,6 +16,7 @@ pub mod cloud;
 pub mod depth;
 pub mod imu;
 pub mod pose;
+pub mod rig;
 pub mod sequence;
 pub mod time;
 
@@ -22,5 +24,6 @@ pub use cloud::{Point, PointCloud};
 pub use depth::{DepthFrame, Intrinsics};
 pub use imu::{ImuRecord, ImuSample};
 pub use pose::{Covariance6, Pose, PoseWithCovariance, StampedPose, Vector6};
+pub use rig::{Extrinsic, ExtrinsicError, Rig, STANDARD_GRAVITY};
 pub use sequence::{CloudFrame, Sequence};
 pub use time::MonoTime;

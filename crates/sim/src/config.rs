@@ -5,9 +5,9 @@
 //! extrinsic). Units: metres, seconds, radians unless a field name says otherwise (`_deg`,
 //! `_hz`, `_gauss`, ...).
 
-use maploc_geom::{Intrinsics, Pose};
+use maploc_geom::{Extrinsic, Intrinsics, Pose, Rig};
 use maploc_imu::MadgwickParams;
-use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
@@ -196,7 +196,7 @@ impl ImuNoise {
 }
 
 /// The standard gravity used to express the accelerometer's milli-g figures.
-pub const STANDARD_GRAVITY: f64 = 9.80665;
+pub use maploc_geom::STANDARD_GRAVITY;
 
 /// The IMU, its local magnetic field and the orientation filter that fills the quaternion.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -407,17 +407,23 @@ impl Default for SimConfig {
     }
 }
 
-/// design.md's extrinsic: rotation [[0,0,1],[-1,0,0],[0,-1,0]] (optical -> body axes) and
-/// translation (-0.06, 0, 0) m.
+/// The rig's default extrinsic (`maploc_geom::Extrinsic::default()`, design.md's).
 pub fn default_t_imu_cam() -> Pose {
-    let r = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
-    Pose::from_parts(
-        Translation3::new(-0.06, 0.0, 0.0),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-    )
+    Extrinsic::default()
+        .pose()
+        .expect("the default extrinsic is a rotation")
 }
 
 impl SimConfig {
+    /// The rig a localizer configured right for this simulation uses: the simulated extrinsic,
+    /// and the time offset that undoes the camera's stamping delay.
+    pub fn rig(&self) -> Rig {
+        Rig {
+            t_imu_cam: Extrinsic::from_pose(&self.t_imu_cam),
+            time_offset: -self.camera.time_offset_s,
+        }
+    }
+
     /// A small, fast configuration for tests: 160x120 depth, a 2 cm map, noise on.
     pub fn small(trajectory: TrajectoryKind, duration_s: f64) -> Self {
         SimConfig {

@@ -5,7 +5,6 @@
 
 use maploc_fusion::driver::{self, DriverParams, RunResult};
 use maploc_fusion::engine::{build_localizer, EngineParams};
-use maploc_fusion::params::Extrinsic;
 use maploc_fusion::LocalizerParams;
 use maploc_sim::{simulate, MapTilt, OriginError, SimConfig, SimOutput, TrajectoryKind};
 
@@ -28,8 +27,7 @@ pub fn sim(cfg: &SimConfig, what: &str) -> SimOutput {
 /// simulated ones.
 pub fn eskf(cfg: &SimConfig) -> LocalizerParams {
     let mut p = LocalizerParams::default();
-    p.rig.t_imu_cam = Extrinsic::from_pose(&cfg.t_imu_cam);
-    p.rig.camera_time_offset_s = -cfg.camera.time_offset_s;
+    p.rig = cfg.rig();
     let rate = cfg.imu.rate_hz;
     p.eskf.accel_noise_density = OFF * cfg.imu.noise.accel_white_mps2 / rate.sqrt();
     p.eskf.gyro_noise_density = OFF * cfg.imu.noise.gyro_white_radps / rate.sqrt();

@@ -39,7 +39,7 @@ pub struct CalibrateArgs {
     #[arg(long, requires = "six_xp")]
     pub six_zn: Option<PathBuf>,
     /// Local gravity, m/s^2, for the six-position scale factors.
-    #[arg(long, default_value_t = 9.80665)]
+    #[arg(long, default_value_t = maploc_geom::STANDARD_GRAVITY)]
     pub gravity: f64,
 }
 

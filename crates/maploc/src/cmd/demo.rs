@@ -46,9 +46,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             mode,
             ..Default::default()
         };
-        params.rig.t_imu_cam = maploc_fusion::params::Extrinsic::from_pose(&cfg.t_imu_cam);
-        // The simulator stamps frames `time_offset_s` late; the localizer adds the negative.
-        params.rig.camera_time_offset_s = -cfg.camera.time_offset_s;
+        params.rig = cfg.rig();
         let label = match mode {
             Mode::Eskf => "eskf",
             Mode::Thesis => "thesis",

@@ -11,7 +11,6 @@ use clap::Args;
 use maploc_formats::sequence::SequenceIndex;
 use maploc_fusion::driver::{self, DriverParams, FrameSource, Progress, RunResult};
 use maploc_fusion::engine::{build_localizer, EngineParams};
-use maploc_fusion::params::Extrinsic;
 use maploc_fusion::{LocalizerParams, Mode};
 use maploc_geom::{CloudFrame, Point, PointCloud, Sequence, StampedPose};
 
@@ -52,11 +51,7 @@ pub fn localizer_params(cfg: &Config, mode: Option<Mode>) -> LocalizerParams {
     if let Some(m) = mode {
         p.mode = m;
     }
-    p.rig.t_imu_cam = Extrinsic {
-        rotation: cfg.camera.t_imu_cam.rotation,
-        translation: cfg.camera.t_imu_cam.translation_m,
-    };
-    p.rig.camera_time_offset_s = cfg.camera.time_offset;
+    p.rig = cfg.camera.rig();
     p
 }
 
@@ -443,7 +438,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         maploc_formats::sequence::write_sequence(dir.path(), 1, &sim.sequence).unwrap();
         let mut params = LocalizerParams::default();
-        params.rig.t_imu_cam = Extrinsic::from_pose(&cfg.t_imu_cam);
+        params.rig = cfg.rig();
         let engines = EngineParams::default();
         let (seq, mut frames) = DiskFrames::open(dir.path(), 1).unwrap();
         assert!(seq.frames.is_empty());

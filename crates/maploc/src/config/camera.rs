@@ -3,8 +3,7 @@
 
 use anyhow::bail;
 use maploc_cloud::projection::DepthRange;
-use maploc_geom::{Intrinsics, Pose};
-use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use maploc_geom::{Extrinsic, Intrinsics, Pose, Rig};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -54,62 +53,6 @@ impl Default for CameraConfig {
     }
 }
 
-/// A rigid transform as a rotation matrix (rows) and a translation in metres.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Extrinsic {
-    /// Rotation matrix, row-major; must be orthonormal with determinant +1.
-    pub rotation: [[f64; 3]; 3],
-    /// Translation, metres.
-    pub translation_m: [f64; 3],
-}
-
-impl Default for Extrinsic {
-    /// design.md: CAM z (forward) -> IMU x, CAM x (right) -> IMU -y, CAM y (down) -> IMU -z;
-    /// camera 6 cm behind the IMU origin (the thesis text; its code used 0 — verify on the rig).
-    fn default() -> Self {
-        Extrinsic {
-            rotation: [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]],
-            translation_m: [-0.06, 0.0, 0.0],
-        }
-    }
-}
-
-impl Extrinsic {
-    /// The rotation matrix, checked to be a proper rotation within 1e-6.
-    fn matrix(&self) -> Matrix3<f64> {
-        let r = &self.rotation;
-        Matrix3::new(
-            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
-        )
-    }
-
-    fn validate(&self, key: &str) -> anyhow::Result<()> {
-        let m = self.matrix();
-        let orthonormal = (m.transpose() * m - Matrix3::identity()).abs().max() < 1e-6;
-        if !orthonormal || (m.determinant() - 1.0).abs() > 1e-6 {
-            bail!(
-                "{key}.rotation is not a rotation matrix (orthonormal rows, determinant +1): {m}"
-            );
-        }
-        if !self.translation_m.iter().all(|v| v.is_finite()) {
-            bail!("{key}.translation_m must be finite metres");
-        }
-        Ok(())
-    }
-
-    /// As a pose (`T_parent_child`).
-    #[allow(dead_code)] // API for the run/replay wiring; exercised by the tests below.
-    pub fn pose(&self) -> Pose {
-        let rotation =
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.matrix()));
-        Pose::from_parts(
-            Translation3::from(Vector3::from(self.translation_m)),
-            rotation,
-        )
-    }
-}
-
 impl CameraConfig {
     #[allow(dead_code)] // API for the run/replay wiring.
     pub fn intrinsics(&self) -> Intrinsics {
@@ -121,10 +64,20 @@ impl CameraConfig {
         }
     }
 
-    /// `t_imu_cam`: maps CAM points into IMU coordinates.
-    #[allow(dead_code)] // API for the run/replay wiring; exercised by the tests below.
+    /// `t_imu_cam`: maps CAM points into IMU coordinates (after [`CameraConfig::validate`]).
+    #[allow(dead_code)] // API for the run wiring; exercised by the tests below.
     pub fn t_imu_cam(&self) -> Pose {
-        self.t_imu_cam.pose()
+        self.t_imu_cam
+            .pose()
+            .expect("validated: [camera.t_imu_cam] is a rigid transform")
+    }
+
+    /// The rig as the localizer takes it: this section is its only home.
+    pub fn rig(&self) -> Rig {
+        Rig {
+            t_imu_cam: self.t_imu_cam,
+            time_offset: self.time_offset,
+        }
     }
 
     pub fn validate(&self) -> anyhow::Result<()> {
@@ -158,7 +111,10 @@ impl CameraConfig {
         if !self.time_offset.is_finite() {
             bail!("[camera] time_offset must be a finite number of seconds");
         }
-        self.t_imu_cam.validate("[camera.t_imu_cam]")
+        self.t_imu_cam
+            .pose()
+            .map_err(|e| anyhow::anyhow!("[camera.t_imu_cam].{e}"))?;
+        Ok(())
     }
 }
 

@@ -57,7 +57,10 @@ impl Config {
                 }
                 None => source.to_owned(),
             };
-            anyhow::anyhow!("{place}: {}", e.message().trim_end())
+            match moved_key(text) {
+                Some((old, new)) => anyhow::anyhow!("{place}: `{old}` is no longer a key: {new}"),
+                None => anyhow::anyhow!("{place}: {}", e.message().trim_end()),
+            }
         })?;
         config
             .validate()
@@ -79,6 +82,45 @@ impl Config {
             .map_err(|e| anyhow::anyhow!("[frame] {e}"))?;
         Ok(())
     }
+}
+
+/// Keys of earlier versions and where their value lives now, so that an old configuration
+/// names the new key instead of only "unknown field".
+const MOVED_KEYS: &[(&str, &str)] = &[
+    (
+        "localizer.rig",
+        "the rig is set once, in [camera]: `[camera.t_imu_cam]` (rotation, translation_m) and \
+         `[camera] time_offset`",
+    ),
+    (
+        "camera.t_imu_cam.translation",
+        "renamed `[camera.t_imu_cam] translation_m` (metres)",
+    ),
+    (
+        "camera.camera_time_offset_s",
+        "renamed `[camera] time_offset` (seconds)",
+    ),
+    (
+        "camera.time_offset_s",
+        "renamed `[camera] time_offset` (seconds)",
+    ),
+];
+
+/// The first moved key present in `text` (parsed as plain TOML), with its new home.
+fn moved_key(text: &str) -> Option<(&'static str, &'static str)> {
+    let table: toml::Table = toml::from_str(text).ok()?;
+    MOVED_KEYS.iter().copied().find(|(old, _)| {
+        let mut here = Some(&table);
+        let mut parts = old.split('.').peekable();
+        while let Some(part) = parts.next() {
+            let value = here.and_then(|t| t.get(part));
+            if parts.peek().is_none() {
+                return value.is_some();
+            }
+            here = value.and_then(toml::Value::as_table);
+        }
+        false
+    })
 }
 
 /// 1-based line and column (in characters) of byte `offset` in `text`.
@@ -131,6 +173,49 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("c.toml:4:1") && e.contains("`k`"), "{e}");
+    }
+
+    #[test]
+    fn keys_of_earlier_versions_name_their_new_home() {
+        let old_rig = "[localizer.rig]\ncamera_time_offset_s = 0.01\n";
+        let e = Config::from_toml_str(old_rig, "old.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("old.toml:"), "{e}");
+        assert!(e.contains("`localizer.rig` is no longer a key"), "{e}");
+        assert!(
+            e.contains("[camera.t_imu_cam]") && e.contains("`[camera] time_offset`"),
+            "{e}"
+        );
+        let e = Config::from_toml_str(
+            "[camera.t_imu_cam]\ntranslation = [0.0, 0.0, 0.0]\n",
+            "old.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("old.toml:2:1"), "{e}");
+        assert!(e.contains("translation_m"), "{e}");
+        let e = Config::from_toml_str("[camera]\ntime_offset_s = 0.01\n", "old.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("renamed `[camera] time_offset`"), "{e}");
+    }
+
+    #[test]
+    fn the_rig_comes_from_camera_only() {
+        let c = Config::from_toml_str(
+            "[camera]\ntime_offset = -0.02\n[camera.t_imu_cam]\ntranslation_m = [0.1, 0.0, 0.0]\n",
+            "c.toml",
+        )
+        .unwrap();
+        let rig = c.camera.rig();
+        assert_eq!(rig.time_offset, -0.02);
+        assert_eq!(rig.t_imu_cam.translation_m, [0.1, 0.0, 0.0]);
+        assert_eq!(
+            rig.t_imu_cam.rotation,
+            maploc_geom::Extrinsic::default().rotation
+        );
+        assert_eq!(c.localizer.rig, maploc_geom::Rig::default());
     }
 
     #[test]
