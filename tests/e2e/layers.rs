@@ -16,6 +16,7 @@ const LAYERS: &[(&str, u32)] = &[
     ("maploc-eval", 1),
     ("maploc-formats", 1),
     ("maploc-devices", 1),
+    ("maploc-link", 1),
     ("openni2-sys", 0),
     ("maploc-register", 2),
     ("maploc-sim", 2),
