@@ -12,6 +12,7 @@ pub mod frames;
 pub mod incoming;
 pub mod messages;
 pub mod odometry;
+pub mod params;
 pub mod status;
 pub mod udp;
 
@@ -20,6 +21,7 @@ use nalgebra::Vector3;
 pub use frames::{OutputFrames, ParentFrame};
 pub use incoming::Address;
 pub use odometry::{odometry, EstimateIn, OdometryOut, WhileLost};
+pub use params::{GpsOrigin, LinkParams};
 pub use status::{quality, LinkState, ResetCounter};
 pub use udp::{LinkCounters, UdpLink};
 

@@ -3,11 +3,12 @@
 
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavEstimatorType, MavFrame, MavMessage, MavModeFlag, MavResult, MavType,
-    COMMAND_ACK_DATA, HEARTBEAT_DATA, ODOMETRY_DATA, TIMESYNC_DATA,
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, ODOMETRY_DATA, SET_GPS_GLOBAL_ORIGIN_DATA, TIMESYNC_DATA,
 };
 
 use crate::frames::ParentFrame;
 use crate::odometry::OdometryOut;
+use crate::params::GpsOrigin;
 use crate::status::{system_status, LinkState};
 
 /// MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY: the default component id.
@@ -71,4 +72,39 @@ pub fn command_unsupported(command: MavCmd, to_system: u8, to_component: u8) -> 
         target_system: to_system,
         target_component: to_component,
     })
+}
+
+/// The EKF origin for a GPS-less autopilot: degrees as 1e-7 degrees, metres as millimetres.
+pub fn gps_global_origin(origin: &GpsOrigin, target_system: u8, time_usec: u64) -> MavMessage {
+    MavMessage::SET_GPS_GLOBAL_ORIGIN(SET_GPS_GLOBAL_ORIGIN_DATA {
+        latitude: (origin.latitude_deg * 1e7).round() as i32,
+        longitude: (origin.longitude_deg * 1e7).round() as i32,
+        altitude: (origin.altitude_m * 1e3).round() as i32,
+        target_system,
+        time_usec,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_gps_origin_is_in_the_units_of_the_message() {
+        let o = GpsOrigin {
+            latitude_deg: 47.397742,
+            longitude_deg: 8.545594,
+            altitude_m: 488.5,
+        };
+        match gps_global_origin(&o, 1, 5) {
+            MavMessage::SET_GPS_GLOBAL_ORIGIN(d) => {
+                assert_eq!(
+                    (d.latitude, d.longitude, d.altitude),
+                    (473977420, 85455940, 488500)
+                );
+                assert_eq!((d.target_system, d.time_usec), (1, 5));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
 }

@@ -11,6 +11,7 @@ pub mod devices;
 pub mod frame;
 pub mod localizer;
 pub mod map;
+pub mod mavlink;
 
 use std::path::Path;
 
@@ -36,6 +37,9 @@ pub struct Config {
     /// `[devices]`: how to open the Xtion and the PhidgetSpatial (URI, mode, data interval, mounting).
     #[serde(default)]
     pub devices: devices::DevicesConfig,
+    /// `[mavlink]`: where the pose goes (UDP target, rate, ids) and in which frames.
+    #[serde(default)]
+    pub mavlink: mavlink::MavlinkConfig,
 }
 
 impl Config {
@@ -72,6 +76,7 @@ impl Config {
     pub fn validate(&self) -> anyhow::Result<()> {
         self.camera.validate()?;
         self.devices.validate()?;
+        self.mavlink.validate().map_err(anyhow::Error::msg)?;
         self.map
             .chain
             .validate()
@@ -204,7 +209,9 @@ mod tests {
     #[test]
     fn the_rig_comes_from_camera_only() {
         let c = Config::from_toml_str(
-            "[camera]\ntime_offset = -0.02\n[camera.t_imu_cam]\ntranslation_m = [0.1, 0.0, 0.0]\n",
+            "[camera]\nfx = 570.3\nfy = 570.3\ncx = 319.5\ncy = 239.5\nwidth = 640\nheight = 480\n\
+             depth_scale_m = 0.001\ntime_offset = -0.02\n\
+             [camera.t_imu_cam]\ntranslation_m = [0.1, 0.0, 0.0]\n",
             "c.toml",
         )
         .unwrap();

@@ -1,0 +1,3 @@
+//! `[mavlink]`: the pose to the flight controller (embeds `maploc_link::LinkParams`).
+
+pub use maploc_link::LinkParams as MavlinkConfig;
