@@ -100,8 +100,9 @@ impl Default for Schedule {
 pub struct Rescue {
     pub translation_m: f64,
     pub rotation_deg: f64,
-    /// On the simulator's room, converged true poses of edge-filtered frames keep >= 0.997
-    /// of the frame in the gate (300 cases), the converged shelf aliases 0.985-0.993.
+    /// Just below the share of an edge-filtered frame that converged true poses keep in the
+    /// gate on the simulator's room, above what the converged shelf aliases keep
+    /// (`tests/sim_property.rs` checks that a restart never ends explaining less).
     pub confirm_below: f64,
 }
 
@@ -249,10 +250,11 @@ impl Default for IcpParams {
                 translation_m: 1.0,
                 rotation_rad: 30f64.to_radians(),
             }),
-            // Measured on the simulator's room, 240 frames through the default [frame]
-            // chain: settled true poses keep >= 0.993 of the frame inside the final gate; the
-            // wrong minima that settle (shelf boards aliased a spacing off) <= 0.971. Frames
-            // with their flying pixels kept fall to 0.966 at the true pose (reported PoorFit).
+            // Between the share of a frame through the default [frame] chain that settled
+            // true poses keep inside the final gate on the simulator's room and the share the
+            // wrong minima that settle (shelf boards aliased a spacing off) keep; frames with
+            // their flying pixels kept can fall below it at the true pose (reported PoorFit).
+            // tests/sim_property.rs asserts that no pose more than 5 cm off passes as converged.
             min_inlier_ratio: 0.98,
             rescue: Some(Rescue::default()),
             covariance: CovarianceParams::default(),
@@ -307,7 +309,7 @@ impl IcpParams {
         }
     }
 
-    /// The final gate as a squared distance (infinite when unbounded).
+    /// The final correspondence gate, m (infinite when unbounded).
     pub fn final_gate(&self) -> f64 {
         self.max_correspondence_distance.unwrap_or(f64::INFINITY)
     }

@@ -77,7 +77,7 @@ pub struct RegistrationResult {
     /// Iterations run (updates applied, or attempted in the iteration that stopped), in the
     /// run that gave this result.
     pub iterations: u32,
-    /// Runs made: 1, plus the restarts after a poor fit ([`crate::Rescue`]).
+    /// Runs made: 1, plus the restarts after a doubtful fit ([`crate::Rescue`]).
     pub starts: u32,
     pub stop: StopReason,
     /// PCL-style fitness: mean squared distance (m^2) of the finite source points to their

@@ -143,16 +143,15 @@ fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usi
 /// kept (40 per range).
 ///
 /// Zero false convergences in every case here: the wrong minima that settle (shelf boards
-/// aliased a board spacing off, ~1.3 cm slips) keep at most 0.971 of the frame within the
-/// final gate and are reported as [`StopReason::PoorFit`] by the inlier-ratio verdict; the
-/// rescue ([`Rescue`]) restarts those that slid away from their start.
+/// aliased a board spacing off, slips of a cm or two) keep too little of the frame within the
+/// final gate and are reported as [`StopReason::PoorFit`], by the inlier-ratio verdict or,
+/// after sliding away from their start, by the rescue ([`Rescue`]) that restarts them.
 ///
 /// Edge-filtered frames: 97/100 from up to 10 cm / 5 deg and 96/100 from up to 20 cm / 10 deg,
-/// the full range (85/100 without the rescue). Flying pixels kept: 38/40 and 36/40
-/// (32/40 without). The misses: frames whose noisy optimum is ~9 mm / 0.25 deg from the
-/// truth (started at the truth they end there too), a PoorFit no restart mends, and a raw
-/// frame that runs out of iterations 14 deg off. The floors below (one case of slack) guard
-/// these figures against regressions.
+/// the full range. Flying pixels kept: 38/40 and 36/40. The misses (printed): frames
+/// whose noisy optimum is ~9 mm / 0.25 deg from the truth, PoorFits no restart mends, and a
+/// raw frame that runs out of iterations 14 deg off. The floors below (one case of slack)
+/// guard these figures against regressions.
 #[test]
 fn point_to_plane_recovery_rate_on_the_simulated_room() {
     for (kind, name, cases, floors) in [

@@ -2,7 +2,7 @@
 //! call runs them:
 //! 1. [`Icp::align`] (here): checks the guess, draws the source sample and its normals, runs
 //!    one attempt and hands it to the rescue;
-//! 2. an attempt ([`Icp::attempt`], here) runs the method's loop, then evaluates the end:
+//! 2. an attempt (`Icp::attempt`, here) runs the method's loop, then evaluates the end:
 //!    - `point_to_point`: PCL's iteration, with the closed-form update of [`crate::svd`];
 //!    - `point_to_plane`: Gauss-Newton iterations, each taking its stage (gate, kernel scale,
 //!      factor, resolution) from `schedule`, its pairs from `correspondence`, their rows from
@@ -93,7 +93,7 @@ fn sensor_of(source: &PointCloud) -> [f32; 3] {
 const FRAME_POINTS_RESERVED: usize = 32_768;
 
 impl Icp {
-    /// Validates `params` and reserves the sample buffer.
+    /// Validates `params` and reserves the buffers.
     pub fn new(params: IcpParams) -> Result<Icp, RegisterError> {
         params.validate()?;
         Ok(Icp {
@@ -127,7 +127,7 @@ impl Icp {
 
     /// Registers `source` (any frame; for the localizer already in IMU axes) against `map`,
     /// starting from `initial` (`t_map_source`, e.g. the predicted `t_map_imu`). NaN source
-    /// points are skipped. Allocates nothing once the sample buffer has reached its size (at
+    /// points are skipped. Allocates nothing once the buffers have reached the frame's size (at
     /// the first call at the latest).
     pub fn align(
         &mut self,

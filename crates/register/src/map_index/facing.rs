@@ -48,9 +48,9 @@ const PARALLEL_COS: f32 = 0.8;
 /// Two passes: each point's own verdict (which side is blocked), then a vote of its
 /// coplanar graph neighbours. A real face gives the same verdict all over; depth noise and a
 /// sensor's quantization layers (a real frame 3 m away is terraced in 2.6 cm steps) give
-/// scattered ones, and those points stay unoriented (on the real TUM frame, a single view
-/// with nothing thin in it, 164 of 20,124 points end up oriented; 3,655 did without the vote
-/// and cost 9 % of the inliers).
+/// scattered ones, and those points stay unoriented (on a real single view with nothing thin
+/// in it, such as the TUM frame of tests/real_pairs.rs, the per-point verdicts alone oriented
+/// many points and cost inliers; with the vote few remain).
 pub(super) fn orient_thin_faces(index: &mut MapIndex) -> (Vec<bool>, Vec<u32>) {
     let len = index.points.len();
     if index.grid.is_none() {
