@@ -252,7 +252,8 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
     }
 }
 
-/// Higher is better: inlier ratio, with the residual (in cm) as a tie-breaker.
+/// Higher is better: inlier ratio, with the inlier RMSE (metres, so a few hundredths at most)
+/// as a tie-breaker.
 fn score(r: &Registration) -> f64 {
     r.inlier_ratio - r.inlier_rmse
 }

@@ -1,4 +1,4 @@
-//! Error-state Kalman filter core: nominal state, 15-state error covariance, propagation at
+//! Error-state Kalman filter core: nominal state, 18-state error covariance, propagation at
 //! IMU rate and pose correction. No history here (see `imu_side`).
 //!
 //! Error state, in this order: rotation `dtheta` (local, `R_true = R * Exp(dtheta)`),
@@ -21,9 +21,9 @@ use crate::params::EskfParams;
 
 /// Error-state dimension.
 pub const N: usize = 18;
-pub type Cov15 = SMatrix<f64, N, N>;
-type Mat6x15 = SMatrix<f64, 6, N>;
-type Mat15x6 = SMatrix<f64, N, 6>;
+pub type Cov18 = SMatrix<f64, N, N>;
+type Mat6x18 = SMatrix<f64, 6, N>;
+type Mat18x6 = SMatrix<f64, N, 6>;
 
 /// Indices of the error-state blocks.
 pub const ROT: usize = 0;
@@ -57,7 +57,7 @@ impl Nominal {
 #[derive(Copy, Clone, Debug, PartialEq)]
 pub struct Filter {
     pub x: Nominal,
-    pub p: Cov15,
+    pub p: Cov18,
 }
 
 /// One IMU measurement as the filter uses it.
@@ -155,8 +155,8 @@ struct Blocks {
 /// The dense transition matrix (reference for the sparse product, and for tests):
 /// rot' = Rt rot - dt bg; pos' = pos + dt vel; vel' = vel + M rot - R dt ba + dt g.
 #[cfg(test)]
-fn transition(b: &Blocks) -> Cov15 {
-    let mut fm = Cov15::identity();
+fn transition(b: &Blocks) -> Cov18 {
+    let mut fm = Cov18::identity();
     fm.fixed_view_mut::<3, 3>(ROT, ROT).copy_from(&b.rt);
     fm.fixed_view_mut::<3, 3>(ROT, BG)
         .copy_from(&(Matrix3::identity() * -b.dt));
@@ -171,7 +171,7 @@ fn transition(b: &Blocks) -> Cov15 {
 
 /// Applies F on the left to the 3-row blocks of `p` (columns untouched): only the rotation,
 /// position and velocity rows change. About a quarter of the dense F P F^T cost.
-fn left_apply(p: &Cov15, b: &Blocks) -> Cov15 {
+fn left_apply(p: &Cov18, b: &Blocks) -> Cov18 {
     let mut a = *p;
     let row = |i: usize| p.fixed_rows::<3>(i).into_owned();
     let (rot, vel, ba, bg, g) = (row(ROT), row(VEL), row(BA), row(BG), row(GRAV));
@@ -185,14 +185,14 @@ fn left_apply(p: &Cov15, b: &Blocks) -> Cov15 {
 }
 
 /// F P F^T using the sparsity of F: F (F P)^T, P symmetric.
-fn propagate_covariance(p: &Cov15, b: &Blocks) -> Cov15 {
+fn propagate_covariance(p: &Cov18, b: &Blocks) -> Cov18 {
     let a = left_apply(p, b);
     left_apply(&a.transpose(), b)
 }
 
 /// Measurement Jacobian of a pose fix (right perturbation, translation in IMU axes).
-fn pose_jacobian(q: &UnitQuaternion<f64>) -> Mat6x15 {
-    let mut h = Mat6x15::zeros();
+fn pose_jacobian(q: &UnitQuaternion<f64>) -> Mat6x18 {
+    let mut h = Mat6x18::zeros();
     h.fixed_view_mut::<3, 3>(0, ROT)
         .copy_from(&Matrix3::identity());
     h.fixed_view_mut::<3, 3>(3, POS)
@@ -224,12 +224,12 @@ pub fn correct(model: &Model, f: &mut Filter, inn: &Innovation, r: &Covariance6)
     let Some(s_inv) = inn.s.try_inverse() else {
         return false;
     };
-    let k: Mat15x6 = f.p * h.transpose() * s_inv;
+    let k: Mat18x6 = f.p * h.transpose() * s_inv;
     let dx = k * inn.z;
     inject(&mut f.x, &dx);
     // Gravity keeps its magnitude; only its direction in MAP is uncertain.
     f.x.g = f.x.g.normalize() * model.g_norm;
-    let ikh = Cov15::identity() - k * h;
+    let ikh = Cov18::identity() - k * h;
     let pn = ikh * f.p * ikh.transpose() + k * r * k.transpose();
     f.p = project_gravity(&((pn + pn.transpose()) * 0.5), &f.x.g);
     true
@@ -241,7 +241,7 @@ pub fn correct(model: &Model, f: &mut Filter, inn: &Innovation, r: &Covariance6)
 /// kept a radial variance would let fixes "correct" a vertical acceleration error through
 /// gravity, discard it, and still believe it corrected: the vertical estimate then drifts
 /// with an overconfident covariance instead of moving the accelerometer bias.
-fn project_gravity(p: &Cov15, g: &Vector3<f64>) -> Cov15 {
+fn project_gravity(p: &Cov18, g: &Vector3<f64>) -> Cov18 {
     let u = g.normalize();
     let pi = Matrix3::identity() - u * u.transpose();
     let mut a = *p;
@@ -307,8 +307,8 @@ pub fn initial_covariance(
     p: &EskfParams,
     rest_force: &Vector3<f64>,
     origin_rot: &UnitQuaternion<f64>,
-) -> Cov15 {
-    let mut c = Cov15::zeros();
+) -> Cov18 {
+    let mut c = Cov18::zeros();
     for i in 0..3 {
         c[(ROT + i, ROT + i)] = p.initial_sigma_rotation.powi(2);
         c[(POS + i, POS + i)] = p.initial_sigma_position.powi(2);
@@ -354,7 +354,7 @@ mod tests {
 
     #[test]
     fn sparse_covariance_propagation_equals_the_dense_product() {
-        let mut p = Cov15::zeros();
+        let mut p = Cov18::zeros();
         for i in 0..N {
             for j in 0..N {
                 p[(i, j)] = ((i * 7 + j * 3) % 11) as f64 * 0.01 + if i == j { 1.0 } else { 0.0 };
@@ -507,7 +507,7 @@ mod tests {
     fn pose_covariance_expresses_translation_in_imu_axes() {
         let (_, mut f) = filter_at_rest();
         f.x.q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
-        f.p = Cov15::zeros();
+        f.p = Cov18::zeros();
         f.p[(POS, POS)] = 4.0; // MAP x variance: IMU y after a 90 deg yaw
         let c = pose_covariance(&f);
         assert!((c[(4, 4)] - 4.0).abs() < 1e-12 && c[(3, 3)].abs() < 1e-12);

@@ -82,7 +82,7 @@ impl History {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eskf::{Cov15, Nominal};
+    use crate::eskf::{Cov18, Nominal};
     use maploc_geom::MonoTime;
     use nalgebra::{UnitQuaternion, Vector3};
 
@@ -102,7 +102,7 @@ mod tests {
                     bg: Vector3::zeros(),
                     g: Vector3::zeros(),
                 },
-                p: Cov15::zeros(),
+                p: Cov18::zeros(),
             },
         }
     }

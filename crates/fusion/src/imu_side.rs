@@ -16,8 +16,8 @@ use serde::Serialize;
 
 use maploc_geom::{Covariance6, ImuRecord, MonoTime, Pose};
 
+use crate::chi2::chi2_quantile;
 use crate::eskf::{self, Filter, ImuInput, Model, Nominal};
-use crate::gate::chi2_quantile;
 use crate::history::{Entry, History};
 use crate::params::{LocalizerParams, Mode};
 use crate::thesis::ThesisEstimator;

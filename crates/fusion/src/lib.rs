@@ -10,6 +10,7 @@
 //! Frames: poses are `t_map_imu`; pose covariances are 6x6 over the right perturbation
 //! `T * exp([rot; trans])` (rotation first, translation in IMU axes).
 
+pub mod chi2;
 pub mod cloud_side;
 pub mod driver;
 pub mod eskf;

@@ -374,7 +374,7 @@ impl LocalizerParams {
                 e.history_len
             ));
         }
-        if crate::gate::chi2_quantile(6, self.gate.innovation_probability).is_none() {
+        if crate::chi2::chi2_quantile(6, self.gate.innovation_probability).is_none() {
             return Err(format!(
                 "localizer.gate.innovation_probability = {} must be 0.95, 0.99 or 0.999",
                 self.gate.innovation_probability

@@ -43,8 +43,8 @@ pub struct PoseEstimate {
     /// Velocity of the IMU in MAP, m/s.
     pub velocity_map: Vector3<f64>,
     /// Right-perturbation covariance of `t_map_imu` (rotation, then translation in IMU axes).
-    /// Thesis mode has no covariance model and reports the configured initial one, scaled by
-    /// the time since the last fix (an honest "unknown"-ish number, not a filter output).
+    /// Thesis mode has no covariance model and always reports the configured initial one
+    /// (`eskf.initial_sigma_*`): a constant placeholder, not a filter output.
     pub covariance: Covariance6,
     pub state: TrackingState,
     /// 0 (lost) ..= 1: min(1, 1 cm / position sigma), halved when DEGRADED.
