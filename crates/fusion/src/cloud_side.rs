@@ -6,6 +6,7 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use maploc_geom::cloud::is_finite;
 use maploc_geom::{CloudFrame, PointCloud, Pose};
 
+use crate::error::FusionError;
 use crate::gate::QualityGate;
 use crate::measurement::measurement;
 use crate::params::{LocalizerParams, Mode};
@@ -43,8 +44,12 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         filter: F,
         registrar: R,
         gravity_map: Vector3<f64>,
-    ) -> Result<Self, String> {
-        let t = params.rig.t_imu_cam.pose()?;
+    ) -> Result<Self, FusionError> {
+        let t = params
+            .rig
+            .t_imu_cam
+            .pose()
+            .map_err(FusionError::Extrinsic)?;
         let ra = &params.reacquire;
         let mut starts = Vec::new();
         let (ny, nt) = (ra.yaw_steps as i32, ra.translation_steps as i32);

@@ -5,6 +5,7 @@ use maploc_cloud::{FilterChain, FilterChainParams};
 use maploc_geom::{PointCloud, Pose};
 use maploc_register::{Icp, IcpParams, MapIndex, RegisterError, StopReason};
 
+use crate::error::FusionError;
 use crate::params::Mode;
 use crate::registrar::{Effort, FrameFilter, Registrar, Registration};
 
@@ -53,7 +54,7 @@ impl Registrar for IcpRegistrar {
         source: &PointCloud,
         initial: &Pose,
         effort: Effort,
-    ) -> Result<Registration, String> {
+    ) -> Result<Registration, FusionError> {
         let icp = match effort {
             Effort::Full => &mut self.full,
             Effort::Refine => &mut self.refine,
@@ -61,7 +62,7 @@ impl Registrar for IcpRegistrar {
         };
         let r = icp
             .align(&self.map, source, initial)
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| FusionError::Registration(e.to_string()))?;
         // Information per unit residual variance: J^T J / sigma^2 (the gates and the
         // measurement covariance then apply their own inflation and floor).
         let s2 = (r.inlier_rmse * r.inlier_rmse).max(1e-8);
@@ -125,11 +126,11 @@ pub fn build_localizer(
     engines: &EngineParams,
     map: &PointCloud,
     seq: &maploc_geom::Sequence,
-) -> Result<RealLocalizer, String> {
+) -> Result<RealLocalizer, FusionError> {
     let (frame, icp) = mode_engines(params.mode, &engines.frame, &engines.icp);
-    frame.validate().map_err(|e| format!("[frame]: {e}"))?;
-    let index = MapIndex::build(map, &engines.map_index).map_err(|e| format!("map index: {e}"))?;
-    let registrar = IcpRegistrar::new(index, icp).map_err(|e| format!("[icp]: {e}"))?;
+    frame.validate().map_err(FusionError::FrameChain)?;
+    let index = MapIndex::build(map, &engines.map_index).map_err(FusionError::MapIndex)?;
+    let registrar = IcpRegistrar::new(index, icp).map_err(FusionError::Icp)?;
     let fallback = &seq.imu[..seq.imu.len().min(50)];
     let init = crate::Init {
         origin: seq.origin,

@@ -17,6 +17,7 @@ use serde::Serialize;
 use maploc_geom::{Covariance6, ImuRecord, MonoTime, Pose};
 
 use crate::chi2::chi2_quantile;
+use crate::error::FusionError;
 use crate::eskf::{self, Filter, ImuInput, Model, Nominal};
 use crate::history::{Entry, History};
 use crate::params::{LocalizerParams, Mode};
@@ -84,13 +85,11 @@ pub struct ImuSide {
 
 /// Gravity in MAP: configured, or `-R_origin * mean(specific force at rest)` scaled to the
 /// configured magnitude (MAP is not assumed level).
-pub fn gravity_in_map(params: &LocalizerParams, init: &Init) -> Result<Vector3<f64>, String> {
+pub fn gravity_in_map(params: &LocalizerParams, init: &Init) -> Result<Vector3<f64>, FusionError> {
     if let Some(g) = params.eskf.gravity_map {
         let g = Vector3::from(g);
         if !(g.norm() > 1.0 && g.iter().all(|v| v.is_finite())) {
-            return Err(format!(
-                "localizer.eskf.gravity_map = {g:?} is not a gravity vector"
-            ));
+            return Err(FusionError::GravityMap(g));
         }
         return Ok(g);
     }
@@ -100,11 +99,7 @@ pub fn gravity_in_map(params: &LocalizerParams, init: &Init) -> Result<Vector3<f
         init.rest
     };
     if rest.is_empty() {
-        return Err(
-            "no rest recording (imu_calibration.txt) and no IMU samples: cannot find gravity in MAP; \
-             set localizer.eskf.gravity_map"
-                .into(),
-        );
+        return Err(FusionError::NoRestData);
     }
     let ba = params
         .eskf
@@ -113,16 +108,13 @@ pub fn gravity_in_map(params: &LocalizerParams, init: &Init) -> Result<Vector3<f
         .unwrap_or_default();
     let f = rest.iter().map(|r| r.sample.accel).sum::<Vector3<f64>>() / rest.len() as f64 - ba;
     if f.norm() < 1.0 {
-        return Err(format!(
-            "rest recording mean specific force {:.3} m/s^2 is not gravity: is the accelerometer in m/s^2?",
-            f.norm()
-        ));
+        return Err(FusionError::RestNotGravity(f.norm()));
     }
     Ok(-(init.origin.rotation * f).normalize() * params.eskf.gravity_magnitude)
 }
 
 impl ImuSide {
-    pub fn new(params: &LocalizerParams, init: &Init) -> Result<Self, String> {
+    pub fn new(params: &LocalizerParams, init: &Init) -> Result<Self, FusionError> {
         params.validate()?;
         let gravity_map = gravity_in_map(params, init)?;
         let est = match params.mode {
@@ -555,18 +547,22 @@ mod tests {
             rest: &[],
             fallback_rest: &[],
         };
-        let e = gravity_in_map(&LocalizerParams::default(), &init).unwrap_err();
+        let e = gravity_in_map(&LocalizerParams::default(), &init)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("imu_calibration.txt") && e.contains("gravity_map"),
             "{e}"
         );
         let r = [rest(Vector3::new(0.0, 0.0, 0.01))];
         let init = Init { rest: &r, ..init };
-        let e = gravity_in_map(&LocalizerParams::default(), &init).unwrap_err();
+        let e = gravity_in_map(&LocalizerParams::default(), &init)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("m/s^2"), "{e}");
         let mut p = LocalizerParams::default();
         p.eskf.gravity_map = Some([0.0, 0.0, 0.1]);
-        let e = gravity_in_map(&p, &init).unwrap_err();
+        let e = gravity_in_map(&p, &init).unwrap_err().to_string();
         assert!(e.contains("localizer.eskf.gravity_map"), "{e}");
     }
 

@@ -13,6 +13,7 @@
 pub mod chi2;
 pub mod cloud_side;
 pub mod driver;
+pub mod error;
 pub mod eskf;
 pub mod gate;
 pub mod history;
@@ -24,6 +25,7 @@ pub mod registrar;
 pub mod thesis;
 pub mod types;
 
+pub use error::FusionError;
 pub use imu_side::{FixStats, ImuSide, Init};
 pub use localizer::Localizer;
 pub use params::{LocalizerParams, Mode};

@@ -4,6 +4,7 @@
 use maploc_geom::{CloudFrame, ImuRecord};
 
 use crate::cloud_side::CloudSide;
+use crate::error::FusionError;
 use crate::imu_side::{ImuSide, Init};
 use crate::params::LocalizerParams;
 use crate::registrar::{FrameFilter, Registrar};
@@ -21,7 +22,7 @@ impl<F: FrameFilter, R: Registrar> Localizer<F, R> {
         init: &Init,
         filter: F,
         registrar: R,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, FusionError> {
         let imu = ImuSide::new(params, init)?;
         let cloud = CloudSide::new(params, filter, registrar, imu.gravity_map())?;
         Ok(Localizer { imu, cloud })

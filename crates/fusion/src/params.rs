@@ -8,6 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use maploc_geom::Pose;
 
+use crate::error::FusionError;
+
 /// Which estimator runs on the IMU side.
 #[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -20,14 +22,12 @@ pub enum Mode {
 }
 
 impl std::str::FromStr for Mode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = FusionError;
+    fn from_str(s: &str) -> Result<Self, FusionError> {
         match s {
             "thesis" => Ok(Mode::Thesis),
             "eskf" => Ok(Mode::Eskf),
-            other => Err(format!(
-                "unknown mode '{other}': expected 'thesis' or 'eskf'"
-            )),
+            other => Err(FusionError::UnknownMode(other.to_string())),
         }
     }
 }
@@ -343,14 +343,11 @@ pub struct LocalizerParams {
 
 impl LocalizerParams {
     /// Checks ranges; the message names the key.
-    pub fn validate(&self) -> Result<(), String> {
-        self.rig.t_imu_cam.pose()?;
+    pub fn validate(&self) -> Result<(), FusionError> {
+        self.rig.t_imu_cam.pose().map_err(FusionError::Extrinsic)?;
         let t = &self.thesis;
         if t.filter_size == 0 || t.filter_size > MAX_FILTER_SIZE {
-            return Err(format!(
-                "localizer.thesis.filter_size = {} must be in 1..={MAX_FILTER_SIZE}",
-                t.filter_size
-            ));
+            return Err(FusionError::FilterSize(t.filter_size));
         }
         let e = &self.eskf;
         for (name, v) in [
@@ -365,19 +362,15 @@ impl LocalizerParams {
             ("initial_sigma_gyro_bias", e.initial_sigma_gyro_bias),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("localizer.eskf.{name} = {v} must be positive"));
+                return Err(FusionError::NotPositive { name, value: v });
             }
         }
         if e.history_len < 8 {
-            return Err(format!(
-                "localizer.eskf.history_len = {} must be at least 8",
-                e.history_len
-            ));
+            return Err(FusionError::HistoryTooShort(e.history_len));
         }
         if crate::chi2::chi2_quantile(6, self.gate.innovation_probability).is_none() {
-            return Err(format!(
-                "localizer.gate.innovation_probability = {} must be 0.95, 0.99 or 0.999",
-                self.gate.innovation_probability
+            return Err(FusionError::InnovationProbability(
+                self.gate.innovation_probability,
             ));
         }
         Ok(())
@@ -402,23 +395,34 @@ mod tests {
         assert!(p
             .validate()
             .unwrap_err()
+            .to_string()
             .contains("localizer.thesis.filter_size = 51"));
         let mut p = LocalizerParams::default();
         p.eskf.gyro_noise_density = 0.0;
         assert!(p
             .validate()
             .unwrap_err()
+            .to_string()
             .contains("localizer.eskf.gyro_noise_density"));
         let mut p = LocalizerParams::default();
         p.gate.innovation_probability = 0.9;
         assert!(p
             .validate()
             .unwrap_err()
+            .to_string()
             .contains("localizer.gate.innovation_probability"));
         let mut p = LocalizerParams::default();
         p.rig.t_imu_cam.rotation[0][0] = 2.0;
-        assert!(p.validate().unwrap_err().contains("t_imu_cam rotation"));
-        assert!("kalman".parse::<Mode>().unwrap_err().contains("'kalman'"));
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("t_imu_cam rotation"));
+        assert!("kalman"
+            .parse::<Mode>()
+            .unwrap_err()
+            .to_string()
+            .contains("'kalman'"));
         assert_eq!("thesis".parse::<Mode>(), Ok(Mode::Thesis));
     }
 

@@ -8,6 +8,8 @@ use nalgebra::Matrix6;
 
 use maploc_geom::{Covariance6, PointCloud, Pose};
 
+use crate::error::FusionError;
+
 /// How hard to try: multi-start runs a cheap coarse pass from many guesses, then refines.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum Effort {
@@ -48,7 +50,7 @@ pub trait Registrar {
         source: &PointCloud,
         initial: &Pose,
         effort: Effort,
-    ) -> Result<Registration, String>;
+    ) -> Result<Registration, FusionError>;
 }
 
 /// Turns an organized CAM cloud into a filtered, unorganized CAM cloud (NaN removal plus the

@@ -238,7 +238,7 @@ impl Registrar for FakeIcp {
         src: &PointCloud,
         initial: &Pose,
         effort: Effort,
-    ) -> Result<Registration, String> {
+    ) -> Result<Registration, maploc_fusion::FusionError> {
         self.calls += 1;
         self.t = cloud_time(src);
         let truth = self.flight.truth(self.t);

@@ -74,8 +74,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         })
         .collect();
     let params = LocalizerParams::default();
-    let mut loc = build_localizer(&params, &EngineParams::default(), &full.map, &full.sequence)
-        .map_err(anyhow::Error::msg)?;
+    let mut loc = build_localizer(&params, &EngineParams::default(), &full.map, &full.sequence)?;
     let mut filtered = PointCloud::new();
     let mut chain = FilterChain::new(EngineParams::default().frame);
     let t_filt: Vec<f64> = (0..reps)
@@ -111,8 +110,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         })
         .collect();
     let imu = &sim.sequence.imu;
-    let mut imu_loc = build_localizer(&params, &EngineParams::default(), &sim.map, &sim.sequence)
-        .map_err(anyhow::Error::msg)?;
+    let mut imu_loc = build_localizer(&params, &EngineParams::default(), &sim.map, &sim.sequence)?;
     let t = Instant::now();
     for r in imu {
         imu_loc.on_imu(r);

@@ -122,7 +122,7 @@ pub fn process(
     if seq.imu.is_empty() {
         bail!("the sequence has no IMU samples: nothing to localize");
     }
-    let mut loc = build_localizer(params, engines, map, seq).map_err(anyhow::Error::msg)?;
+    let mut loc = build_localizer(params, engines, map, seq)?;
     let t0 = Instant::now();
     let mut clock = || t0.elapsed().as_nanos() as u64;
     let bar = std::io::stderr().is_terminal().then(|| {
@@ -367,10 +367,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             params.eskf.initial_accel_bias = Some(b);
         }
     }
-    params
-        .validate()
-        .map_err(anyhow::Error::msg)
-        .context("invalid localizer settings")?;
+    params.validate().context("invalid localizer settings")?;
     let (seq, mut frames) = DiskFrames::open(&args.map_dir, args.sequence)?;
     let map_path = args.map_dir.join("map.pcd");
     let raw = maploc_formats::pcd::read_pcd(&map_path)
