@@ -164,7 +164,7 @@ impl ImuSide {
                 &init.origin,
                 init.rest,
                 gravity_map.norm(),
-            ))),
+            )?)),
         };
         let mut thesis_cov = Matrix6::zeros();
         for i in 0..3 {

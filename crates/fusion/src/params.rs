@@ -183,7 +183,7 @@ impl Default for ThesisParams {
 }
 
 /// Maximum moving-average window (the thesis' limit).
-pub const MAX_FILTER_SIZE: usize = 50;
+pub const MAX_FILTER_SIZE: usize = maploc_imu::MovingAverage::MAX_WINDOW;
 
 /// How registration diagnostics become a measurement covariance.
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -25,48 +25,15 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use maploc_geom::{ImuRecord, MonoTime, Pose};
+use maploc_imu::MovingAverage;
 
-use crate::params::{ThesisParams, MAX_FILTER_SIZE};
-
-/// Fixed-capacity moving average over 3-vectors (averages only what it has at start).
-#[derive(Clone, Debug)]
-pub struct MovingAverage3 {
-    buf: [Vector3<f64>; MAX_FILTER_SIZE],
-    n: usize,
-    len: usize,
-    next: usize,
-    sum: Vector3<f64>,
-}
-
-impl MovingAverage3 {
-    /// `n` is clamped to 1..=MAX_FILTER_SIZE (validated earlier by the params).
-    pub fn new(n: usize) -> Self {
-        MovingAverage3 {
-            buf: [Vector3::zeros(); MAX_FILTER_SIZE],
-            n: n.clamp(1, MAX_FILTER_SIZE),
-            len: 0,
-            next: 0,
-            sum: Vector3::zeros(),
-        }
-    }
-
-    pub fn push(&mut self, v: Vector3<f64>) -> Vector3<f64> {
-        if self.len == self.n {
-            self.sum -= self.buf[self.next];
-        } else {
-            self.len += 1;
-        }
-        self.buf[self.next] = v;
-        self.sum += v;
-        self.next = (self.next + 1) % self.n;
-        self.sum / self.len as f64
-    }
-}
+use crate::error::FusionError;
+use crate::params::ThesisParams;
 
 /// The thesis estimator's state.
 #[derive(Clone, Debug)]
 pub struct ThesisEstimator {
-    ma: MovingAverage3,
+    ma: MovingAverage,
     offsets: Vector3<f64>,
     calibration_fix: Vector3<f64>,
     map_r_ini: UnitQuaternion<f64>,
@@ -84,7 +51,14 @@ pub struct ThesisEstimator {
 impl ThesisEstimator {
     /// `origin`: t_map_imu at the first sample; `rest`: the rest recording (may be empty:
     /// then the calibration is gravity along FIX z).
-    pub fn new(p: &ThesisParams, origin: &Pose, rest: &[ImuRecord], g: f64) -> Self {
+    pub fn new(
+        p: &ThesisParams,
+        origin: &Pose,
+        rest: &[ImuRecord],
+        g: f64,
+    ) -> Result<Self, FusionError> {
+        let ma = MovingAverage::new(p.filter_size)
+            .map_err(|_| FusionError::FilterSize(p.filter_size))?;
         let calibration_fix = if rest.is_empty() {
             Vector3::new(0.0, 0.0, g)
         } else {
@@ -93,8 +67,8 @@ impl ThesisEstimator {
                 .sum::<Vector3<f64>>()
                 / rest.len() as f64
         };
-        ThesisEstimator {
-            ma: MovingAverage3::new(p.filter_size),
+        Ok(ThesisEstimator {
+            ma,
             offsets: p
                 .six_position_offsets
                 .map(Vector3::from)
@@ -109,7 +83,7 @@ impl ThesisEstimator {
             t: None,
             last_fix: (MonoTime::ZERO, origin.translation.vector),
             skipped_samples: 0,
-        }
+        })
     }
 
     /// The FIX-frame calibration vector in use (m/s^2).
@@ -196,20 +170,13 @@ mod tests {
     }
 
     #[test]
-    fn moving_average_averages_what_it_has_then_the_window() {
-        let mut m = MovingAverage3::new(2);
-        assert_eq!(m.push(Vector3::new(2.0, 0.0, 0.0)).x, 2.0);
-        assert_eq!(m.push(Vector3::new(4.0, 0.0, 0.0)).x, 3.0);
-        assert_eq!(m.push(Vector3::new(8.0, 0.0, 0.0)).x, 6.0);
-    }
-
-    #[test]
     fn at_rest_with_calibration_the_estimate_does_not_move() {
         let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7);
         let f = q.inverse() * Vector3::new(0.0, 0.0, 9.8);
         let rest: Vec<_> = (0..10).map(|i| rec(i as f64, f, q)).collect();
         let origin = Pose::translation(1.0, 2.0, 0.5);
-        let mut e = ThesisEstimator::new(&ThesisParams::default(), &origin, &rest, 9.80665);
+        let mut e =
+            ThesisEstimator::new(&ThesisParams::default(), &origin, &rest, 9.80665).unwrap();
         for i in 0..100 {
             e.on_imu(&rec(i as f64 * 4.0, f, q));
         }
@@ -225,7 +192,7 @@ mod tests {
             filter_size: 1,
             six_position_offsets: None,
         };
-        let mut e = ThesisEstimator::new(&p, &Pose::identity(), &[], 9.8);
+        let mut e = ThesisEstimator::new(&p, &Pose::identity(), &[], 9.8).unwrap();
         for i in 0..=100 {
             e.on_imu(&rec(i as f64 * 10.0, Vector3::new(1.0, 0.0, 9.8), q));
         }
@@ -241,7 +208,8 @@ mod tests {
     #[test]
     fn backwards_stamp_is_skipped_not_wrapped() {
         let q = UnitQuaternion::identity();
-        let mut e = ThesisEstimator::new(&ThesisParams::default(), &Pose::identity(), &[], 9.8);
+        let mut e =
+            ThesisEstimator::new(&ThesisParams::default(), &Pose::identity(), &[], 9.8).unwrap();
         e.on_imu(&rec(10.0, Vector3::new(0.0, 0.0, 9.8), q));
         e.on_imu(&rec(5.0, Vector3::new(5.0, 0.0, 9.8), q));
         assert_eq!(e.skipped_samples, 1);
@@ -255,7 +223,7 @@ mod tests {
             filter_size: 1,
             six_position_offsets: Some([0.2, 0.0, 0.0]),
         };
-        let mut e = ThesisEstimator::new(&p, &Pose::identity(), &[], 9.8);
+        let mut e = ThesisEstimator::new(&p, &Pose::identity(), &[], 9.8).unwrap();
         for i in 0..=100 {
             e.on_imu(&rec(i as f64 * 10.0, Vector3::new(0.2, 0.0, 9.8), q));
         }
@@ -265,7 +233,8 @@ mod tests {
     #[test]
     fn rotation_chain_follows_the_fix_then_the_filter() {
         let q0 = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
-        let mut e = ThesisEstimator::new(&ThesisParams::default(), &Pose::identity(), &[], 9.8);
+        let mut e =
+            ThesisEstimator::new(&ThesisParams::default(), &Pose::identity(), &[], 9.8).unwrap();
         e.on_imu(&rec(0.0, Vector3::new(0.0, 0.0, 9.8), q0));
         let fix_rot = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2);
         e.apply_fix(
