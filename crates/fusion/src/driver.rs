@@ -116,8 +116,8 @@ pub struct FrameLog {
     pub t_capture_s: f64,
     /// When the correction was applied, seconds.
     pub t_applied_s: f64,
-    /// "accepted", "partial", "reacquired" or "rejected:<reason>".
-    pub verdict: String,
+    /// Serialized as "accepted", "partial", "reacquired" or "rejected:<reason key>".
+    pub verdict: Verdict,
     pub state: TrackingState,
     pub nis: Option<f64>,
     pub acquisition: bool,
@@ -196,7 +196,7 @@ impl RunResult {
     pub fn frames_accepted(&self) -> usize {
         self.frames
             .iter()
-            .filter(|f| !f.verdict.starts_with("rejected"))
+            .filter(|f| f.verdict.is_accepted())
             .count()
     }
     pub fn frames_rejected(&self) -> usize {
@@ -404,26 +404,14 @@ fn start<F: FrameFilter, R: Registrar>(
 
 fn log(f: &InFlight, v: Verdict, state: TrackingState) -> FrameLog {
     let c = &f.correction;
-    let (verdict, nis) = match v {
-        Verdict::Accepted { nis } => ("accepted".to_string(), Some(nis)),
-        Verdict::AcceptedPartial { nis, .. } => ("partial".to_string(), Some(nis)),
-        Verdict::Reacquired => ("reacquired".to_string(), None),
-        Verdict::Rejected(r) => (
-            format!("rejected:{}", r.key()),
-            match r {
-                crate::types::RejectReason::Innovation { nis, .. } => Some(nis),
-                _ => None,
-            },
-        ),
-    };
     let r = c.registration.as_ref();
     FrameLog {
         index: f.index,
         t_capture_s: c.t_capture.as_secs_f64(),
         t_applied_s: f.ready.as_secs_f64(),
-        verdict,
+        verdict: v,
         state,
-        nis,
+        nis: v.nis(),
         acquisition: c.acquisition,
         starts: c.starts,
         points_raw: c.points_raw,

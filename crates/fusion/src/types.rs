@@ -198,6 +198,34 @@ impl Verdict {
     pub fn is_accepted(&self) -> bool {
         !matches!(self, Verdict::Rejected(_))
     }
+
+    /// The NIS the decision was taken on, when an innovation was gated.
+    pub fn nis(&self) -> Option<f64> {
+        match *self {
+            Verdict::Accepted { nis } | Verdict::AcceptedPartial { nis, .. } => Some(nis),
+            Verdict::Rejected(RejectReason::Innovation { nis, .. }) => Some(nis),
+            Verdict::Reacquired | Verdict::Rejected(_) => None,
+        }
+    }
+}
+
+/// The frame log's spelling: "accepted", "partial", "reacquired" or "rejected:<reason key>".
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Verdict::Accepted { .. } => f.write_str("accepted"),
+            Verdict::AcceptedPartial { .. } => f.write_str("partial"),
+            Verdict::Reacquired => f.write_str("reacquired"),
+            Verdict::Rejected(r) => write!(f, "rejected:{}", r.key()),
+        }
+    }
+}
+
+/// As its [`Display`](std::fmt::Display) string: summary.json's `verdict`.
+impl Serialize for Verdict {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
 }
 
 /// Result of applying a correction.
@@ -205,4 +233,30 @@ impl Verdict {
 pub struct FixOutcome {
     pub verdict: Verdict,
     pub state: TrackingState,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn verdicts_serialize_as_the_frame_log_strings() {
+        let json = |v: Verdict| serde_json::to_string(&v).unwrap();
+        assert_eq!(json(Verdict::Accepted { nis: 2.0 }), r#""accepted""#);
+        let partial = Verdict::AcceptedPartial {
+            nis: 1.0,
+            degenerate_dims: 1,
+        };
+        assert_eq!(json(partial), r#""partial""#);
+        assert_eq!(json(Verdict::Reacquired), r#""reacquired""#);
+        let stale = Verdict::Rejected(RejectReason::Stale);
+        assert_eq!(json(stale), r#""rejected:stale""#);
+        let gated = Verdict::Rejected(RejectReason::Innovation {
+            nis: 30.0,
+            gate: 22.458,
+        });
+        assert_eq!(json(gated), r#""rejected:innovation""#);
+        assert_eq!(gated.nis(), Some(30.0));
+        assert_eq!(stale.nis(), None);
+    }
 }

@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use maploc_fusion::driver::{self, DriverParams, RunResult};
-use maploc_fusion::{Init, Localizer, LocalizerParams, Mode, TrackingState};
+use maploc_fusion::{Init, Localizer, LocalizerParams, Mode, TrackingState, Verdict};
 use maploc_geom::pose::{exp, right_difference};
 use maploc_geom::{Pose, Sequence, Vector6};
 use nalgebra::Vector3;
@@ -80,8 +80,8 @@ fn eskf_tracks_figure_eight_on_tilted_map_with_honest_covariance() {
         r.frames_rejected(),
         r.frames
             .iter()
-            .filter(|f| f.verdict.starts_with("rej"))
-            .map(|f| (f.t_capture_s, f.verdict.clone(), f.nis))
+            .filter(|f| !f.verdict.is_accepted())
+            .map(|f| (f.t_capture_s, f.verdict, f.nis))
             .collect::<Vec<_>>()
     );
     assert_eq!(r.frames_dropped, 0);
@@ -289,13 +289,21 @@ fn corridor_reports_the_weak_direction_and_stays_within_three_sigma() {
     let mut icp = FakeIcp::new(f, 12);
     icp.x_information_scale = 1e-9;
     let r = run(&params(Mode::Eskf), &seq, icp, 0.0);
-    let partial = r.frames.iter().filter(|l| l.verdict == "partial").count();
+    let partial = r
+        .frames
+        .iter()
+        .filter(|l| matches!(l.verdict, Verdict::AcceptedPartial { .. }))
+        .count();
     assert!(
         partial > r.frames.len() / 2,
         "{partial} of {}",
         r.frames.len()
     );
-    for l in r.frames.iter().filter(|l| l.verdict == "partial") {
+    for l in r
+        .frames
+        .iter()
+        .filter(|l| matches!(l.verdict, Verdict::AcceptedPartial { .. }))
+    {
         let w = l.weakest_direction.unwrap();
         assert!(w[3].abs() > 0.99, "weakest {w:?}");
     }

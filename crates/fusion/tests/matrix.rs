@@ -26,7 +26,7 @@ mod simrun;
 use simrun::{config, errors, eskf, mean_nees, per_sample_errors, run, sim};
 
 use maploc_fusion::driver::{FrameLog, RunResult};
-use maploc_fusion::{LocalizerParams, Mode, TrackingState};
+use maploc_fusion::{LocalizerParams, Mode, TrackingState, Verdict};
 use maploc_geom::pose::{pose_distance, right_difference};
 use maploc_sim::{SceneKind, SimOutput, TrajectoryKind};
 use nalgebra::Vector6;
@@ -135,7 +135,7 @@ fn flight(kind: TrajectoryKind, secs: f64, seed: u64) -> Row {
             path_length(&sim),
             r.frames
                 .iter()
-                .find(|f| !f.verdict.starts_with("rejected"))
+                .find(|f| f.verdict.is_accepted())
                 .map_or(f64::INFINITY, |f| f.t_applied_s),
             ate * 100.0,
             rot,
@@ -348,11 +348,15 @@ fn corridor(seed: u64) -> Row {
     cfg.map_tilt = None;
     let sim = sim(&cfg, what);
     let r = run(&sim, &eskf(&cfg), 0.0, what);
-    let partial = r.frames.iter().filter(|f| f.verdict == "partial").count();
+    let partial = r
+        .frames
+        .iter()
+        .filter(|f| matches!(f.verdict, Verdict::AcceptedPartial { .. }))
+        .count();
     let weak = r
         .frames
         .iter()
-        .filter(|f| f.verdict == "partial")
+        .filter(|f| matches!(f.verdict, Verdict::AcceptedPartial { .. }))
         .chain(&r.frames)
         .find_map(|f| f.weakest_direction)
         .map(|w| Vector6::from_column_slice(&w));

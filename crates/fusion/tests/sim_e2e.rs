@@ -6,7 +6,7 @@ mod simrun;
 use simrun::{config, effective_samples, errors, eskf, mean_nees};
 
 use maploc_fusion::driver::RunResult;
-use maploc_fusion::{LocalizerParams, Mode, TrackingState};
+use maploc_fusion::{LocalizerParams, Mode, TrackingState, Verdict};
 use maploc_geom::pose::right_difference;
 use maploc_sim::{simulate, SceneKind, SimOutput, TrajectoryKind};
 
@@ -217,7 +217,11 @@ fn corridor_is_degraded_with_the_weak_direction_within_three_sigma() {
     cfg.map_tilt = None;
     let sim = simulate(&cfg).unwrap();
     let r = run(&sim, &eskf(&cfg), 0.0);
-    let partial: Vec<_> = r.frames.iter().filter(|f| f.verdict == "partial").collect();
+    let partial: Vec<_> = r
+        .frames
+        .iter()
+        .filter(|f| matches!(f.verdict, Verdict::AcceptedPartial { .. }))
+        .collect();
     println!(
         "corridor: {} partial of {} frames; {:?}",
         partial.len(),

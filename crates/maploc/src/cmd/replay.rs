@@ -179,11 +179,7 @@ pub fn process(
         b.finish_and_clear();
     }
     let r = r.map_err(anyhow::Error::msg)?;
-    for f in r
-        .frames
-        .iter()
-        .filter(|f| f.verdict.starts_with("rejected"))
-    {
+    for f in r.frames.iter().filter(|f| !f.verdict.is_accepted()) {
         tracing::info!(
             "{label}: frame {} (t = {:.3} s) {} (inlier ratio {:?}, RMSE {:?} m, NIS {:?})",
             f.index,
