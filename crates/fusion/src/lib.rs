@@ -12,21 +12,25 @@
 
 pub mod chi2;
 pub mod cloud_side;
+pub mod covariance_matching;
+pub mod delayed;
 pub mod driver;
 pub mod error;
 pub mod eskf;
 pub mod gate;
-pub mod history;
 pub mod imu_side;
+pub mod init;
 pub mod localizer;
 pub mod measurement;
 pub mod params;
 pub mod registrar;
 pub mod thesis;
+pub mod tracking;
 pub mod types;
 
 pub use error::FusionError;
-pub use imu_side::{FixStats, ImuSide, Init};
+pub use imu_side::{FixStats, ImuSide};
+pub use init::Init;
 pub use localizer::Localizer;
 pub use params::{LocalizerParams, Mode};
 pub use registrar::{Effort, FrameFilter, Registrar, Registration};

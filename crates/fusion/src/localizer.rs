@@ -5,7 +5,8 @@ use maploc_geom::{CloudFrame, ImuRecord};
 
 use crate::cloud_side::CloudSide;
 use crate::error::FusionError;
-use crate::imu_side::{ImuSide, Init};
+use crate::imu_side::ImuSide;
+use crate::init::Init;
 use crate::params::LocalizerParams;
 use crate::registrar::{FrameFilter, Registrar};
 use crate::types::{Correction, FixOutcome, PoseEstimate};
