@@ -1,20 +1,50 @@
 //! The localizer's two halves on two threads, as the live daemon will run them: the IMU side
 //! on one (samples in, estimates out), the cloud side on another (a frame and the prediction
-//! at its capture time in, a correction out), crossbeam channels between. With the same order
-//! of events as `replay`'s single-threaded driver, the estimates are the driver's exactly:
-//! the halves share nothing but what the channels carry.
+//! at its capture time in, a correction out), crossbeam channels between. Driven by the same
+//! event loop as `replay`'s single-threaded driver (`driver::run_events` over a `Schedule`),
+//! the estimates are the driver's exactly: the halves share nothing but what the channels
+//! carry.
 
 mod simrun;
 
-use std::collections::VecDeque;
-
-use crossbeam_channel::bounded;
-use maploc_fusion::driver::{next_event, DriverParams, Next};
+use crossbeam_channel::{bounded, Receiver, Sender};
+use maploc_fusion::driver::{run_events, DriverParams, Halves, Job, Schedule};
 use maploc_fusion::engine::{build_localizer, EngineParams};
-use maploc_fusion::{Correction, PoseEstimate};
-use maploc_geom::MonoTime;
+use maploc_fusion::{Correction, ImuSide, PoseEstimate};
+use maploc_geom::{ImuRecord, MonoTime};
 use maploc_sim::{simulate, TrajectoryKind};
 use simrun::{config, eskf, run};
+
+/// The IMU thread's side of the event loop: frames go out with their prediction,
+/// corrections come back in the order the frames went out.
+struct ImuThread {
+    imu: ImuSide,
+    to_cloud: Sender<(usize, PoseEstimate)>,
+    corrections: Receiver<Correction>,
+    estimates: Vec<PoseEstimate>,
+}
+
+impl Halves for ImuThread {
+    type Error = String;
+
+    fn start(&mut self, job: &Job) -> Result<(), String> {
+        let predicted = self.imu.estimate_at(job.capture);
+        self.to_cloud
+            .send((job.index, predicted))
+            .map_err(|_| "cloud thread gone".to_string())
+    }
+
+    fn apply(&mut self, _: &Job) -> Result<(), String> {
+        let c = self.corrections.recv().map_err(|e| e.to_string())?;
+        self.imu.apply_correction(&c);
+        Ok(())
+    }
+
+    fn sample(&mut self, _: usize, rec: &ImuRecord) -> Result<(), String> {
+        self.estimates.push(self.imu.on_imu(rec));
+        Ok(())
+    }
+}
 
 #[test]
 fn the_halves_on_two_threads_give_the_replay_estimates() {
@@ -29,15 +59,11 @@ fn the_halves_on_two_threads_give_the_replay_estimates() {
 
     let loc =
         build_localizer(&p, &EngineParams::default(), &sim.map, &sim.sequence).expect("localizer");
-    let (mut imu, mut cloud) = loc.into_halves();
+    let (imu, mut cloud) = loc.into_halves();
     let frames = &sim.sequence.frames;
     let (to_cloud, jobs) = bounded::<(usize, PoseEstimate)>(frames.len());
     let (to_imu, corrections) = bounded::<Correction>(frames.len());
     let capture: Vec<MonoTime> = frames.iter().map(|f| cloud.capture_time(f)).collect();
-    assert!(
-        capture.windows(2).all(|w| w[0] < w[1]),
-        "frames in capture order"
-    );
 
     let (estimates, stats) = std::thread::scope(|s| {
         s.spawn(move || {
@@ -48,34 +74,15 @@ fn the_halves_on_two_threads_give_the_replay_estimates() {
                 }
             }
         });
-        // The IMU thread, in the driver's order of events (driver::next_event).
-        let mut estimates = Vec::with_capacity(sim.sequence.imu.len());
-        let mut in_flight: VecDeque<MonoTime> = VecDeque::new();
-        let mut next = 0;
-        for (k, rec) in sim.sequence.imu.iter().enumerate() {
-            let t = rec.sample.t;
-            loop {
-                let due = in_flight.front().copied();
-                match next_event(due, capture.get(next).copied(), t, k == 0) {
-                    Next::Apply => {
-                        in_flight.pop_front();
-                        let c = corrections.recv().expect("cloud thread alive");
-                        imu.apply_correction(&c);
-                    }
-                    Next::Start => {
-                        let predicted = imu.estimate_at(capture[next]);
-                        to_cloud
-                            .send((next, predicted))
-                            .expect("cloud thread alive");
-                        in_flight.push_back(capture[next] + params.latency_nanos());
-                        next += 1;
-                    }
-                    Next::Sample => break,
-                }
-            }
-            estimates.push(imu.on_imu(rec));
-        }
-        drop(to_cloud);
+        let mut schedule = Schedule::new(capture, &params);
+        let mut thread = ImuThread {
+            imu,
+            to_cloud,
+            corrections,
+            estimates: Vec::with_capacity(sim.sequence.imu.len()),
+        };
+        run_events(&sim.sequence.imu, &mut schedule, &mut thread).expect("cloud thread alive");
+        let ImuThread { imu, estimates, .. } = thread;
         (estimates, imu.stats().clone())
     });
 

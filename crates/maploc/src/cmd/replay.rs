@@ -92,6 +92,7 @@ impl DiskFrames {
 }
 
 impl FrameSource for DiskFrames {
+    type Error = String;
     fn len(&self) -> usize {
         self.index.frames.len()
     }
@@ -112,7 +113,7 @@ impl FrameSource for DiskFrames {
 /// display.
 pub fn process(
     seq: &Sequence,
-    frames: &mut impl FrameSource,
+    frames: &mut impl FrameSource<Error: std::fmt::Display>,
     map: &PointCloud,
     params: &LocalizerParams,
     engines: &EngineParams,
@@ -178,7 +179,7 @@ pub fn process(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let r = r.map_err(anyhow::Error::msg)?;
+    let r = r.map_err(|e| anyhow::anyhow!("{e}"))?;
     for f in r.frames.iter().filter(|f| !f.verdict.is_accepted()) {
         tracing::info!(
             "{label}: frame {} (t = {:.3} s) {} (inlier ratio {:?}, RMSE {:?} m, NIS {:?})",
