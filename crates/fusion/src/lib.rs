@@ -1,32 +1,55 @@
-//! maploc-fusion: the localizer (pure: no clocks, files or threads).
+//! maploc-fusion: the localizer. Pure: no clocks, files, sockets or threads (time comes in
+//! with the samples, and a run's stage timings through an injected clock).
 //!
-//! - [`imu_side::ImuSide`]: IMU-rate propagation (thesis dead reckoning or ESKF), delayed-fix
-//!   correction, gating and the TRACKING / DEGRADED / LOST state machine.
-//! - [`cloud_side::CloudSide`]: frame filtering, CAM -> IMU, registration from the prediction
-//!   or multi-start acquisition, quality gates.
-//! - [`localizer::Localizer`]: both halves as one object; [`driver`] runs a sequence through
-//!   it offline the way the daemon would live.
+//! # The two halves
+//! - [`localizer::Localizer`] holds both; the daemon splits it ([`Localizer::into_halves`]).
+//! - The cloud half, [`cloud_side::CloudSide`], one frame: filter, CAM -> IMU, registration
+//!   from the prediction or multi-start acquisition (through the [`registrar`] seams), the
+//!   [`gate`] quality gates, the [`measurement`] covariance -> a [`Correction`].
+//! - The IMU half, [`imu_side::ImuSide`]: set up from [`init`]; per sample the estimator (the
+//!   ESKF of [`eskf`] with its history in [`delayed`], or the dead reckoning of [`thesis`]) and
+//!   the [`tracking`] state machine; per correction the innovation gate ([`chi2`]) with the
+//!   fix covariance of [`covariance_matching`], the correction at capture time ([`delayed`]),
+//!   and the state machine again.
+//! - [`driver`]: the order of events ([`driver::events`], shared with threaded runners) and the
+//!   single-threaded runner that replay, demo and the tests use.
+//!
+//! Shared by both: [`types`] (what they exchange and publish), [`params`], [`error`].
+//!
+//! # The edge: the real engines
+//! [`real_engines`] binds the seams to `maploc_cloud`'s filter chain and `maploc_register`'s
+//! ICP and builds the localizer the binaries run. Nothing else here names an engine.
 //!
 //! Frames: poses are `t_map_imu`; pose covariances are 6x6 over the right perturbation
 //! `T * exp([rot; trans])` (rotation first, translation in IMU axes).
 
-pub mod chi2;
+// Shared by both halves.
+pub mod error;
+pub mod params;
+pub mod types;
+
+// The cloud half.
 pub mod cloud_side;
+pub mod gate;
+pub mod measurement;
+pub mod registrar;
+
+// The IMU half.
+pub mod chi2;
 pub mod covariance_matching;
 pub mod delayed;
-pub mod driver;
-pub mod error;
 pub mod eskf;
-pub mod gate;
 pub mod imu_side;
 pub mod init;
-pub mod localizer;
-pub mod measurement;
-pub mod params;
-pub mod registrar;
 pub mod thesis;
 pub mod tracking;
-pub mod types;
+
+// Both halves, and the runner.
+pub mod driver;
+pub mod localizer;
+
+// The edge: the real engines behind the seams.
+pub mod real_engines;
 
 pub use error::FusionError;
 pub use imu_side::{FixStats, ImuSide};
@@ -37,4 +60,3 @@ pub use registrar::{Effort, FrameFilter, Registrar, Registration};
 pub use types::{
     Correction, FixOutcome, Measurement, PoseEstimate, RejectReason, TrackingState, Verdict,
 };
-pub mod engine;

@@ -2,7 +2,7 @@
 //!
 //! The localizer does not know how registration works; it needs an aligner against a map that
 //! was prepared once, and the diagnostics to gate on. `maploc_register::Icp` + `MapIndex`
-//! implement this through [`crate::engine::IcpRegistrar`]; unit tests use doubles.
+//! implement this through [`crate::real_engines::IcpRegistrar`]; unit tests use doubles.
 
 use nalgebra::Matrix6;
 

@@ -209,7 +209,7 @@ impl Verdict {
     }
 }
 
-/// The frame log's spelling: "accepted", "partial", "reacquired" or "rejected:<reason key>".
+/// The frame log's spelling: `accepted`, `partial`, `reacquired` or `rejected:<reason key>`.
 impl std::fmt::Display for Verdict {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

@@ -94,7 +94,7 @@ fn steady_state_imu_and_frame_steps_do_not_allocate() {
 
 #[test]
 fn real_filter_chain_and_icp_do_not_allocate_per_frame() {
-    use maploc_fusion::engine::{build_localizer, EngineParams};
+    use maploc_fusion::real_engines::{build_localizer, EngineParams};
     let sim = maploc_sim::simulate(&maploc_sim::SimConfig::small(
         maploc_sim::TrajectoryKind::Figure8,
         1.5,

@@ -9,7 +9,7 @@ mod simrun;
 
 use crossbeam_channel::{bounded, Receiver, Sender};
 use maploc_fusion::driver::{run_events, DriverParams, Halves, Job, Schedule};
-use maploc_fusion::engine::{build_localizer, EngineParams};
+use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::{Correction, ImuSide, PoseEstimate};
 use maploc_geom::{ImuRecord, MonoTime};
 use maploc_sim::{simulate, TrajectoryKind};

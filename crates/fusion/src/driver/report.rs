@@ -57,7 +57,7 @@ pub struct FrameLog {
     pub t_capture_s: f64,
     /// When the correction was applied, seconds.
     pub t_applied_s: f64,
-    /// Serialized as "accepted", "partial", "reacquired" or "rejected:<reason key>".
+    /// Serialized as `accepted`, `partial`, `reacquired` or `rejected:<reason key>`.
     pub verdict: Verdict,
     pub state: TrackingState,
     pub nis: Option<f64>,

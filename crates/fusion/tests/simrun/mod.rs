@@ -4,8 +4,8 @@
 #![allow(dead_code)]
 
 use maploc_fusion::driver::{self, DriverParams, RunResult};
-use maploc_fusion::engine::{build_localizer, EngineParams};
 use maploc_fusion::params::Extrinsic;
+use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::LocalizerParams;
 use maploc_sim::{simulate, MapTilt, OriginError, SimConfig, SimOutput, TrajectoryKind};
 

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::Args;
 
 use maploc_cloud::{project_depth, DepthRange, FilterChain};
-use maploc_fusion::engine::{build_localizer, EngineParams};
+use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::registrar::Registrar;
 use maploc_fusion::{Effort, LocalizerParams};
 use maploc_geom::{DepthFrame, Intrinsics, MonoTime, PointCloud};

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 
-use maploc_fusion::engine::EngineParams;
+use maploc_fusion::real_engines::EngineParams;
 use maploc_fusion::{LocalizerParams, Mode};
 use maploc_sim::{simulate, SimConfig, TrajectoryKind};
 

@@ -10,8 +10,8 @@ use clap::Args;
 
 use maploc_formats::sequence::SequenceIndex;
 use maploc_fusion::driver::{self, DriverParams, FrameSource, Progress, RunResult};
-use maploc_fusion::engine::{build_localizer, EngineParams};
 use maploc_fusion::params::Extrinsic;
+use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::{LocalizerParams, Mode};
 use maploc_geom::{CloudFrame, Point, PointCloud, Sequence, StampedPose};
 

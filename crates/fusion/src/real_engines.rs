@@ -1,5 +1,8 @@
-//! The real engines behind the seams: `maploc_cloud::FilterChain` as the [`FrameFilter`] and
-//! `maploc_register::Icp` against a prepared `MapIndex` as the [`Registrar`].
+//! The crate's edge: the real engines behind the [`crate::registrar`] seams,
+//! `maploc_cloud::FilterChain` as the [`FrameFilter`] and `maploc_register::Icp` against a
+//! prepared `MapIndex` as the [`Registrar`], and the localizer built on them
+//! ([`build_localizer`]) that replay, demo, bench and the daemon run. The rest of the crate
+//! knows only the seams, so its tests run on doubles.
 
 use maploc_cloud::{FilterChain, FilterChainParams};
 use maploc_geom::{PointCloud, Pose};
