@@ -4,9 +4,8 @@
 use nalgebra::Vector3;
 
 use maploc_cloud::filters::FilterError;
+use maploc_imu::MovingAverage;
 use maploc_register::RegisterError;
-
-use crate::params::MAX_FILTER_SIZE;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FusionError {
@@ -15,7 +14,10 @@ pub enum FusionError {
     /// The rig extrinsic's own message (it names `t_imu_cam`).
     #[error("{0}")]
     Extrinsic(String),
-    #[error("localizer.thesis.filter_size = {0} must be in 1..={MAX_FILTER_SIZE}")]
+    #[error(
+        "localizer.thesis.filter_size = {0} must be in 1..={max}",
+        max = MovingAverage::MAX_WINDOW
+    )]
     FilterSize(usize),
     #[error("localizer.eskf.{name} = {value} must be positive")]
     NotPositive { name: &'static str, value: f64 },
