@@ -5,7 +5,7 @@
 //!   thesis' dead reckoning ([`ThesisEstimator`]);
 //! - the fix gates: chi-square on the innovation, with the fix covariance scaled by
 //!   [`CovarianceMatching`];
-//! - [`Tracking`], the TRACKING / DEGRADED / LOST state machine.
+//! - [`StateMachine`]: TRACKING / DEGRADED / LOST.
 
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -20,7 +20,7 @@ use crate::eskf::{self, Filter, Model};
 use crate::init::{eskf_start, gravity_in_map, thesis_covariance, Init};
 use crate::params::{LocalizerParams, Mode};
 use crate::thesis::ThesisEstimator;
-use crate::tracking::Tracking;
+use crate::tracking::StateMachine;
 use crate::types::{Correction, FixOutcome, PoseEstimate, RejectReason, TrackingState, Verdict};
 
 /// Counters for the summary.
@@ -49,7 +49,7 @@ pub struct ImuSide {
     /// Thesis mode's constant pose covariance.
     thesis_cov: Covariance6,
     matching: CovarianceMatching,
-    tracking: Tracking,
+    tracking: StateMachine,
     /// The newest sample's stamp: a sample not after it is skipped.
     latest: Option<MonoTime>,
     stats: FixStats,
@@ -78,7 +78,7 @@ impl ImuSide {
             est,
             thesis_cov: thesis_covariance(params),
             matching: CovarianceMatching::new(&params.measurement),
-            tracking: Tracking::new(&params.gate),
+            tracking: StateMachine::new(&params.gate),
             latest: None,
             stats: FixStats::default(),
         })

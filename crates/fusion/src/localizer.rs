@@ -1,5 +1,6 @@
-//! The two halves as one object. The daemon splits it ([`Localizer::into_halves`]) and runs
-//! each half on its own thread with a channel between; replay drives both in timestamp order.
+//! The two halves as one object. Replay drives both on one thread in the order of
+//! [`crate::driver::events`]; a threaded runner splits it ([`Localizer::into_halves`]) and
+//! runs each half on its own thread, in the same order of events, with a channel between.
 
 use maploc_geom::{CloudFrame, ImuRecord};
 

@@ -17,7 +17,7 @@ use crate::types::TrackingState;
 /// The state and what drives it: the time of the first sample and of the last accepted fix,
 /// and the run of rejections since.
 #[derive(Clone, Debug)]
-pub struct Tracking {
+pub struct StateMachine {
     gate: GateParams,
     state: TrackingState,
     start: Option<MonoTime>,
@@ -25,9 +25,9 @@ pub struct Tracking {
     consecutive_rejections: u32,
 }
 
-impl Tracking {
+impl StateMachine {
     pub fn new(gate: &GateParams) -> Self {
-        Tracking {
+        StateMachine {
             gate: *gate,
             state: TrackingState::Degraded,
             start: None,
@@ -92,7 +92,7 @@ mod tests {
     #[test]
     fn silence_degrades_then_loses_and_only_a_fix_brings_tracking_back() {
         let ms = MonoTime::from_millis_f64;
-        let mut s = Tracking::new(&GateParams::default());
+        let mut s = StateMachine::new(&GateParams::default());
         s.on_sample(ms(0.0), || None);
         assert_eq!(s.state(), TrackingState::Degraded);
         s.on_accept(ms(0.0), false);
