@@ -1,5 +1,5 @@
 //! Error-state Kalman filter core: nominal state, 18-state error covariance, propagation at
-//! IMU rate and pose correction. No history here (see `imu_side`).
+//! IMU rate and pose correction. No history here (see `delayed`).
 //!
 //! Error state, in this order: rotation `dtheta` (local, `R_true = R * Exp(dtheta)`),
 //! position `dp` (MAP), velocity `dv` (MAP), accelerometer bias, gyro bias, gravity `dg`

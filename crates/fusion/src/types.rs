@@ -10,13 +10,13 @@ use maploc_geom::{Covariance6, MonoTime, Pose};
 
 use crate::registrar::Registration;
 
-/// How far the localizer trusts itself. Transitions (see `imu_side`):
+/// How far the localizer trusts itself. Transitions (see `tracking`):
 /// - TRACKING: the last fix was accepted in all six directions, and recently.
 /// - DEGRADED: the last accepted fix constrained only some directions, or a fix was rejected,
 ///   or none was accepted for `gate.degraded_after_s`.
 /// - LOST: `gate.lost_after_rejections` consecutive rejections, or no fix for
-///   `gate.lost_after_s`, or the position 1-sigma above `gate.lost_sigma_position`. Only a
-///   re-acquired fix (stricter gates) leaves LOST, straight to TRACKING.
+///   `gate.lost_after_s`, or the position 1-sigma above `gate.lost_sigma_position`. Only an
+///   accepted fix leaves LOST (with ESKF re-acquisition on, an acquired one: stricter gates).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "UPPERCASE")]
 pub enum TrackingState {
