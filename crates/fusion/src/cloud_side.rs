@@ -6,6 +6,7 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use maploc_geom::cloud::is_finite;
 use maploc_geom::{CloudFrame, PointCloud, Pose};
 
+use crate::error::FusionError;
 use crate::gate::QualityGate;
 use crate::measurement::measurement;
 use crate::params::{LocalizerParams, Mode};
@@ -43,12 +44,12 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         filter: F,
         registrar: R,
         gravity_map: Vector3<f64>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, FusionError> {
         let t = params
             .rig
             .t_imu_cam
             .pose()
-            .map_err(|e| format!("camera.t_imu_cam: {e}"))?;
+            .map_err(FusionError::Extrinsic)?;
         let ra = &params.reacquire;
         let mut starts = Vec::new();
         let (ny, nt) = (ra.yaw_steps as i32, ra.translation_steps as i32);
@@ -256,7 +257,8 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
     }
 }
 
-/// Higher is better: inlier ratio, with the residual (in cm) as a tie-breaker.
+/// Higher is better: inlier ratio, with the inlier RMSE (metres, so a few hundredths at most)
+/// as a tie-breaker.
 fn score(r: &Registration) -> f64 {
     r.inlier_ratio - r.inlier_rmse
 }

@@ -1,10 +1,13 @@
-//! The two halves as one object. The daemon splits it ([`Localizer::into_halves`]) and runs
-//! each half on its own thread with a channel between; replay drives both in timestamp order.
+//! The two halves as one object. Replay drives both on one thread in the order of
+//! [`crate::driver::events`]; a threaded runner splits it ([`Localizer::into_halves`]) and
+//! runs each half on its own thread, in the same order of events, with a channel between.
 
 use maploc_geom::{CloudFrame, ImuRecord};
 
 use crate::cloud_side::CloudSide;
-use crate::imu_side::{ImuSide, Init};
+use crate::error::FusionError;
+use crate::imu_side::ImuSide;
+use crate::init::Init;
 use crate::params::LocalizerParams;
 use crate::registrar::{FrameFilter, Registrar};
 use crate::types::{Correction, FixOutcome, PoseEstimate};
@@ -21,7 +24,7 @@ impl<F: FrameFilter, R: Registrar> Localizer<F, R> {
         init: &Init,
         filter: F,
         registrar: R,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, FusionError> {
         let imu = ImuSide::new(params, init)?;
         let cloud = CloudSide::new(params, filter, registrar, imu.gravity_map())?;
         Ok(Localizer { imu, cloud })

@@ -2,11 +2,13 @@
 //!
 //! The localizer does not know how registration works; it needs an aligner against a map that
 //! was prepared once, and the diagnostics to gate on. `maploc_register::Icp` + `MapIndex`
-//! implement this through [`crate::icp::IcpRegistrar`]; unit tests use doubles.
+//! implement this through [`crate::real_engines::IcpRegistrar`]; unit tests use doubles.
 
 use nalgebra::Matrix6;
 
 use maploc_geom::{Covariance6, PointCloud, Pose};
+
+use crate::error::FusionError;
 
 /// How hard to try: multi-start runs a cheap coarse pass from many guesses, then refines.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
@@ -48,7 +50,7 @@ pub trait Registrar {
         source: &PointCloud,
         initial: &Pose,
         effort: Effort,
-    ) -> Result<Registration, String>;
+    ) -> Result<Registration, FusionError>;
 }
 
 /// Turns an organized CAM cloud into a filtered, unorganized CAM cloud (NaN removal plus the

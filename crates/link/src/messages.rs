@@ -1,6 +1,7 @@
 //! Our fields as the `mavlink` crate's messages, every field set explicitly: the crate's
 //! defaults are unsafe (HEARTBEAT base_mode ARMED, ODOMETRY frame GLOBAL; mavlink-output.md §10).
 
+#[allow(deprecated)] // SET_GPS_GLOBAL_ORIGIN_DATA: see gps_global_origin
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavEstimatorType, MavFrame, MavMessage, MavModeFlag, MavResult, MavType,
     COMMAND_ACK_DATA, HEARTBEAT_DATA, ODOMETRY_DATA, SET_GPS_GLOBAL_ORIGIN_DATA, TIMESYNC_DATA,
@@ -75,6 +76,9 @@ pub fn command_unsupported(command: MavCmd, to_system: u8, to_component: u8) -> 
 }
 
 /// The EKF origin for a GPS-less autopilot: degrees as 1e-7 degrees, metres as millimetres.
+/// The message is what PX4's and ArduPilot's EKF-origin handling has long read; common.xml
+/// marks it superseded by MAV_CMD_DO_SET_GLOBAL_ORIGIN (2025-04): check what your firmware takes.
+#[allow(deprecated)]
 pub fn gps_global_origin(origin: &GpsOrigin, target_system: u8, time_usec: u64) -> MavMessage {
     MavMessage::SET_GPS_GLOBAL_ORIGIN(SET_GPS_GLOBAL_ORIGIN_DATA {
         latitude: (origin.latitude_deg * 1e7).round() as i32,
@@ -96,6 +100,7 @@ mod tests {
             longitude_deg: 8.545594,
             altitude_m: 488.5,
         };
+        #[allow(deprecated)]
         match gps_global_origin(&o, 1, 5) {
             MavMessage::SET_GPS_GLOBAL_ORIGIN(d) => {
                 assert_eq!(

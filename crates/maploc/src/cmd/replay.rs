@@ -10,7 +10,7 @@ use clap::Args;
 
 use maploc_formats::sequence::SequenceIndex;
 use maploc_fusion::driver::{self, DriverParams, FrameSource, Progress, RunResult};
-use maploc_fusion::engine::{build_localizer, EngineParams};
+use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::{LocalizerParams, Mode};
 use maploc_geom::{CloudFrame, Point, PointCloud, Sequence, StampedPose};
 
@@ -87,6 +87,7 @@ impl DiskFrames {
 }
 
 impl FrameSource for DiskFrames {
+    type Error = String;
     fn len(&self) -> usize {
         self.index.frames.len()
     }
@@ -107,7 +108,7 @@ impl FrameSource for DiskFrames {
 /// display.
 pub fn process(
     seq: &Sequence,
-    frames: &mut impl FrameSource,
+    frames: &mut impl FrameSource<Error: std::fmt::Display>,
     map: &PointCloud,
     params: &LocalizerParams,
     engines: &EngineParams,
@@ -117,7 +118,7 @@ pub fn process(
     if seq.imu.is_empty() {
         bail!("the sequence has no IMU samples: nothing to localize");
     }
-    let mut loc = build_localizer(params, engines, map, seq).map_err(anyhow::Error::msg)?;
+    let mut loc = build_localizer(params, engines, map, seq)?;
     let t0 = Instant::now();
     let mut clock = || t0.elapsed().as_nanos() as u64;
     let bar = std::io::stderr().is_terminal().then(|| {
@@ -173,12 +174,8 @@ pub fn process(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let r = r.map_err(anyhow::Error::msg)?;
-    for f in r
-        .frames
-        .iter()
-        .filter(|f| f.verdict.starts_with("rejected"))
-    {
+    let r = r.map_err(|e| anyhow::anyhow!("{e}"))?;
+    for f in r.frames.iter().filter(|f| !f.verdict.is_accepted()) {
         tracing::info!(
             "{label}: frame {} (t = {:.3} s) {} (inlier ratio {:?}, RMSE {:?} m, NIS {:?})",
             f.index,
@@ -362,10 +359,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             params.eskf.initial_accel_bias = Some(b);
         }
     }
-    params
-        .validate()
-        .map_err(anyhow::Error::msg)
-        .context("invalid localizer settings")?;
+    params.validate().context("invalid localizer settings")?;
     let (seq, mut frames) = DiskFrames::open(&args.map_dir, args.sequence)?;
     let map_path = args.map_dir.join("map.pcd");
     let raw = maploc_formats::pcd::read_pcd(&map_path)
