@@ -26,8 +26,10 @@ pub fn sim(cfg: &SimConfig, what: &str) -> SimOutput {
 /// ESKF parameters for a simulated rig: the rig as configured, noise densities half the
 /// simulated ones.
 pub fn eskf(cfg: &SimConfig) -> LocalizerParams {
-    let mut p = LocalizerParams::default();
-    p.rig = cfg.rig();
+    let mut p = LocalizerParams {
+        rig: cfg.rig(),
+        ..Default::default()
+    };
     let rate = cfg.imu.rate_hz;
     p.eskf.accel_noise_density = OFF * cfg.imu.noise.accel_white_mps2 / rate.sqrt();
     p.eskf.gyro_noise_density = OFF * cfg.imu.noise.gyro_white_radps / rate.sqrt();

@@ -431,8 +431,10 @@ mod tests {
         let sim = maploc_sim::simulate(&cfg).unwrap();
         let dir = tempfile::tempdir().unwrap();
         maploc_formats::sequence::write_sequence(dir.path(), 1, &sim.sequence).unwrap();
-        let mut params = LocalizerParams::default();
-        params.rig = cfg.rig();
+        let params = LocalizerParams {
+            rig: cfg.rig(),
+            ..Default::default()
+        };
         let engines = EngineParams::default();
         let (seq, mut frames) = DiskFrames::open(dir.path(), 1).unwrap();
         assert!(seq.frames.is_empty());
