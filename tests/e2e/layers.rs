@@ -17,12 +17,13 @@ const LAYERS: &[(&str, u32)] = &[
     ("maploc-formats", 1),
     ("maploc-devices", 1),
     ("maploc-link", 1),
+    ("maploc-rt", 4),
     ("openni2-sys", 0),
     ("maploc-register", 2),
     ("maploc-sim", 2),
     ("maploc-fusion", 3),
-    ("maploc", 4),
-    ("maploc-e2e", 4),
+    ("maploc", 5),
+    ("maploc-e2e", 5),
 ];
 
 /// The pure crates and the external crates each may use (all of them numeric, data or error

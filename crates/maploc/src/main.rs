@@ -37,6 +37,9 @@ enum Command {
     Calibrate(cmd::calibrate::CalibrateArgs),
     /// Process a recorded sequence against a map (the thesis' processor).
     Replay(cmd::replay::ReplayArgs),
+    /// The live localizer: sources -> localizer -> the pose to the flight controller over UDP
+    /// MAVLink 2.
+    Run(cmd::run::RunArgs),
     /// Simulate a room and a figure-eight flight, localize it in both modes, evaluate.
     Demo(cmd::demo::DemoArgs),
     /// Per-stage timings on a simulated frame and map, to size a companion computer.
@@ -49,8 +52,11 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    die_quietly_on_closed_stdout();
     let cli = Cli::parse();
+    // The daemon's stdout is the journal: it must not die with a reader that went away.
+    if !matches!(cli.command, Command::Run(_)) {
+        die_quietly_on_closed_stdout();
+    }
     init_logging(cli.verbose);
     let result = match cli.command {
         Command::Eval(a) => cmd::eval::run(a),
@@ -59,6 +65,7 @@ fn main() -> std::process::ExitCode {
         Command::Ahrs(a) => cmd::ahrs::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Replay(a) => cmd::replay::run(a),
+        Command::Run(a) => cmd::run::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Devices(a) => cmd::devices::run(a),

@@ -9,4 +9,5 @@ pub mod eval;
 pub mod map;
 pub mod register;
 pub mod replay;
+pub mod run;
 pub mod simulate;

@@ -12,6 +12,7 @@ pub mod frame;
 pub mod localizer;
 pub mod map;
 pub mod mavlink;
+pub mod run;
 
 use std::path::Path;
 
@@ -40,6 +41,9 @@ pub struct Config {
     /// `[mavlink]`: where the pose goes (UDP target, rate, ids) and in which frames.
     #[serde(default)]
     pub mavlink: mavlink::MavlinkConfig,
+    /// `[run]`: the daemon's threads (cores, SCHED_FIFO, status interval).
+    #[serde(default)]
+    pub run: run::RunConfig,
 }
 
 impl Config {

@@ -1,0 +1,431 @@
+//! `maploc run`: the live localizer (crates/rt) with the pose to the flight controller over
+//! UDP MAVLink. The sources decide where data comes from; the threads and loops are the same
+//! for every source.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use clap::Args;
+
+use maploc_devices::clock::host_now;
+use maploc_fusion::real_engines::{build_localizer, EngineParams};
+use maploc_geom::{PointCloud, Sequence};
+use maploc_link::{Address, OutputFrames, UdpLink};
+use maploc_rt::daemon::{state_name, Counters};
+use maploc_rt::{depth_frames_of, DaemonParams, Ended, PacedDepth, PacedImu, Pacer, Parts};
+
+use crate::cmd::replay::localizer_params;
+use crate::cmd::simulate::{SceneArg, SimulateArgs, TrajectoryArg};
+use crate::config::Config;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Configuration file (default: the built-in defaults, as config.toml documents them).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The prior map: a PCD file, or a folder holding `map.pcd` (default: the sequence's
+    /// folder, or the simulated room).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// The start pose `t_map_imu` (an `origin.txt`), instead of the sequence's.
+    #[arg(long)]
+    pub origin: Option<PathBuf>,
+    /// Where data comes from: `sequence:DIR[:N]` (a recording in the thesis layout, paced by
+    /// its stamps), `sim` (the simulator, rendered ahead into memory) or `devices` (the Xtion
+    /// and the PhidgetSpatial).
+    #[arg(long, default_value = "devices")]
+    pub source: String,
+    /// Playback speed of a `sequence:` or `sim` source.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// MAVLink target `udp:HOST:PORT`, overriding `[mavlink] target`.
+    #[arg(long)]
+    pub mavlink: Option<String>,
+    /// Write the status as JSON to FILE, replaced atomically each second.
+    #[arg(long)]
+    pub status: Option<PathBuf>,
+    /// Stop after this many seconds (default: at SIGINT / SIGTERM or the recording's end).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// `sim` source: the flight.
+    #[arg(long, value_enum, default_value = "figure8")]
+    pub sim_trajectory: TrajectoryArg,
+    /// `sim` source: length of the flight, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub sim_duration: f64,
+    #[arg(long, default_value_t = 1)]
+    pub sim_seed: u64,
+    /// `sim` source: depth resolution.
+    #[arg(long, value_name = "WxH", default_value = "640x480")]
+    pub sim_resolution: String,
+    /// `sim` source: a map that is not level (MAP tilted against gravity).
+    #[arg(long)]
+    pub sim_tilted_map: bool,
+    /// `sim` source: kidnap the rig at T seconds.
+    #[arg(long, value_name = "T")]
+    pub sim_kidnap: Option<f64>,
+}
+
+/// Set by SIGINT / SIGTERM and by a panic in any thread.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// A sequence and its map, in memory.
+struct Recording {
+    seq: Sequence,
+    map: PointCloud,
+    name: String,
+}
+
+fn parse_target(s: &str) -> anyhow::Result<std::net::SocketAddr> {
+    let addr = s
+        .strip_prefix("udp:")
+        .with_context(|| format!("--mavlink {s}: expected udp:HOST:PORT"))?;
+    use std::net::ToSocketAddrs;
+    addr.to_socket_addrs()
+        .with_context(|| format!("--mavlink {s}: not a host and port"))?
+        .next()
+        .with_context(|| format!("--mavlink {s}: the host has no address"))
+}
+
+fn load_map(path: &Path, cfg: &Config) -> anyhow::Result<PointCloud> {
+    let file = if path.is_dir() {
+        path.join("map.pcd")
+    } else {
+        path.to_path_buf()
+    };
+    let raw = maploc_formats::pcd::read_pcd(&file)
+        .with_context(|| format!("reading the map {}", file.display()))?;
+    if crate::config::map::prepared_sidecar(&file)?.is_some() {
+        return Ok(raw);
+    }
+    let mut out = PointCloud::new();
+    maploc_cloud::FilterChain::new(cfg.map.chain.clone()).apply(&raw, &mut out);
+    Ok(out)
+}
+
+fn recording(args: &RunArgs, cfg: &Config) -> anyhow::Result<Recording> {
+    if let Some(spec) = args.source.strip_prefix("sequence:") {
+        let (dir, n) = match spec.rsplit_once(':') {
+            Some((d, n)) if n.parse::<u32>().is_ok() => (PathBuf::from(d), n.parse().unwrap()),
+            _ => (PathBuf::from(spec), 1),
+        };
+        let seq = maploc_formats::sequence::read_sequence(&dir, n)
+            .with_context(|| format!("reading sequence {n} of {}", dir.display()))?;
+        let map = load_map(args.map.as_deref().unwrap_or(&dir), cfg)?;
+        return Ok(Recording {
+            seq,
+            map,
+            name: format!("sequence {n} of {}", dir.display()),
+        });
+    }
+    if args.source == "sim" {
+        let sim_args = SimulateArgs {
+            out_dir: PathBuf::new(),
+            scene: SceneArg::Room,
+            trajectory: args.sim_trajectory,
+            seed: args.sim_seed,
+            duration: args.sim_duration,
+            sequence: 1,
+            tilted_map: args.sim_tilted_map,
+            kidnap: args.sim_kidnap,
+            origin_error: None,
+            resolution: args.sim_resolution.clone(),
+            rate: 30.0,
+            time_offset_ms: 0.0,
+            no_depth_noise: false,
+            no_imu_noise: false,
+            map_spacing: 0.02,
+            map_points: None,
+            ghosting: false,
+            ascii: false,
+        };
+        let sc = crate::cmd::simulate::config(&sim_args)?;
+        eprintln!(
+            "run: rendering the simulated flight ahead ({} s)",
+            sc.duration_s
+        );
+        let sim = maploc_sim::simulate(&sc).context("simulating the flight")?;
+        let map = match &args.map {
+            Some(p) => load_map(p, cfg)?,
+            None => sim.map,
+        };
+        return Ok(Recording {
+            seq: sim.sequence,
+            map,
+            name: "simulator".to_owned(),
+        });
+    }
+    if args.source == "devices" {
+        bail!(
+            "--source devices: the live device sources are not wired into `run` yet (the Xtion \
+             and PhidgetSpatial drivers are in `maploc devices`); run on a recording with \
+             --source sequence:DIR[:N] or on the simulator with --source sim"
+        );
+    }
+    bail!(
+        "--source {}: expected sequence:DIR[:N], sim or devices",
+        args.source
+    )
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let mut cfg = match &args.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    if let Some(t) = &args.mavlink {
+        cfg.mavlink.target = parse_target(t)?;
+    }
+    if !(args.speed.is_finite() && args.speed > 0.0) {
+        bail!("--speed {}: must be positive", args.speed);
+    }
+    cfg.run
+        .validate(maploc_rt::affinity::available_cores())
+        .map_err(anyhow::Error::msg)?;
+    let params = localizer_params(&cfg, None);
+    params.validate().context("invalid localizer settings")?;
+
+    let mut rec = recording(&args, &cfg)?;
+    if let Some(p) = &args.origin {
+        rec.seq.origin = maploc_formats::sequence::read_origin(p)
+            .with_context(|| format!("reading the origin {}", p.display()))?;
+    }
+    if rec.seq.imu.len() < 2 {
+        bail!("{}: fewer than two IMU samples", rec.name);
+    }
+    let engines = EngineParams {
+        frame: cfg.frame.chain.clone(),
+        ..EngineParams::default()
+    };
+    let t_index = Instant::now();
+    let localizer = build_localizer(&params, &engines, &rec.map, &rec.seq)?;
+    eprintln!(
+        "run: map of {} points indexed in {:.2} s",
+        rec.map.len(),
+        t_index.elapsed().as_secs_f64()
+    );
+    let (imu_side, cloud_side) = localizer.into_halves();
+    let gravity = imu_side.gravity_map();
+    let north = cfg.mavlink.north_map.map(nalgebra::Vector3::from);
+    let t_body_imu = cfg
+        .mavlink
+        .t_body_imu
+        .pose()
+        .expect("validated with the configuration");
+    let frames = OutputFrames::new(&gravity, north.as_ref(), &t_body_imu)?;
+    let q = frames.q_map_local();
+    println!(
+        "run: pose out in {:?}: q_map_local = ({:.9}, {:.9}, {:.9}, {:.9}) (w, x, y, z), MAP {:.2} deg from level",
+        frames.parent,
+        q.w,
+        q.i,
+        q.j,
+        q.k,
+        frames.map_tilt_deg()
+    );
+
+    let imu = &rec.seq.imu;
+    let span = (imu[imu.len() - 1].sample.t.0 - imu[0].sample.t.0) as f64 * 1e-9;
+    let imu_rate_hz = (imu.len() - 1) as f64 / span;
+    let depth = depth_frames_of(&rec.seq).map_err(|e| anyhow::anyhow!("{}: {e}", rec.name))?;
+    let frame_size = depth.first().map_or((640, 480), |f| (f.width, f.height));
+    let t0 = imu[0]
+        .sample
+        .t
+        .min(rec.seq.frames.first().map_or(imu[0].sample.t, |f| f.t));
+    let pacer = Pacer::starting_in(Duration::from_millis(200), t0, args.speed);
+    println!(
+        "run: clock: recording t = {} ns is host t = {} ns ({}, speed {})",
+        t0.0, pacer.start.0, rec.name, args.speed
+    );
+    let imu_source = PacedImu::new(&rec.name, imu.iter().map(|r| r.sample).collect(), pacer);
+    let depth_source = PacedDepth::new(&rec.name, depth, pacer);
+    let link = UdpLink::open(
+        cfg.mavlink.bind,
+        cfg.mavlink.target,
+        Address {
+            system_id: cfg.mavlink.system_id,
+            component_id: cfg.mavlink.component_id,
+        },
+        cfg.mavlink.latch_system_id,
+    )
+    .with_context(|| format!("opening the MAVLink socket on {}", cfg.mavlink.bind))?;
+    println!(
+        "run: MAVLink 2 to {} from {}",
+        cfg.mavlink.target,
+        link.local_addr()?
+    );
+
+    maploc_rt::daemon::stop_on_panic(&STOP);
+    ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
+        .context("installing the SIGINT / SIGTERM handler")?;
+    let daemon_params = DaemonParams {
+        run: cfg.run,
+        link: cfg.mavlink.clone(),
+        depth_range: cfg.camera.depth_range,
+        imu_rate_hz,
+        gyro_variance: params.eskf.gyro_noise_density.powi(2) * imu_rate_hz,
+        frame_size,
+    };
+    let counters = Counters::default();
+    let parts = Parts {
+        imu_source,
+        depth_source,
+        imu_side,
+        cloud_side,
+        madgwick: maploc_imu::Madgwick::new(maploc_imu::MadgwickParams::default()),
+        link,
+        frames,
+    };
+    let deadline = args
+        .duration
+        .map(|d| Instant::now() + Duration::from_secs_f64(d.max(0.0)));
+    let (ended, placement) = std::thread::scope(|s| {
+        let watcher = s.spawn(|| watch(&counters, &cfg.run, args.status.as_deref(), deadline));
+        let out = maploc_rt::run(parts, &daemon_params, &STOP, &counters);
+        STOP.store(true, Ordering::SeqCst);
+        let _ = watcher.join();
+        out
+    });
+    for w in &placement.warnings {
+        tracing::warn!("{w}");
+        eprintln!("run: warning: {w}");
+    }
+    print_summary(&counters, &placement, &ended, started.elapsed());
+    Ok(())
+}
+
+/// The status line every `status_interval_s`, the status file every second, the deadline.
+fn watch(
+    counters: &Counters,
+    run: &maploc_rt::RunParams,
+    status: Option<&Path>,
+    deadline: Option<Instant>,
+) {
+    let mut last_line = Instant::now();
+    let mut last_file = Instant::now();
+    let mut previous = snapshot(counters);
+    while !STOP.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(100));
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            STOP.store(true, Ordering::SeqCst);
+            break;
+        }
+        if let Some(path) = status {
+            if last_file.elapsed() >= Duration::from_secs(1) {
+                last_file = Instant::now();
+                if let Err(e) = write_status(path, counters) {
+                    eprintln!("run: warning: status file {}: {e}", path.display());
+                }
+            }
+        }
+        let dt = last_line.elapsed().as_secs_f64();
+        if dt >= run.status_interval_s {
+            let now = snapshot(counters);
+            let rate = |i: usize| (now[i] - previous[i]) as f64 / dt;
+            eprintln!(
+                "run: {} | imu {:.0} Hz, depth {:.1} Hz, fixes {:.1} Hz, odometry {:.1} Hz | dropped frames {} | last fix {}",
+                state_name(counters.state.load(Ordering::Relaxed)),
+                rate(0),
+                rate(1),
+                rate(2),
+                rate(3),
+                now[4],
+                fix_age(counters)
+            );
+            previous = now;
+            last_line = Instant::now();
+        }
+    }
+}
+
+fn snapshot(c: &Counters) -> [u64; 5] {
+    [
+        c.imu_samples.load(Ordering::Relaxed),
+        c.frames_read.load(Ordering::Relaxed),
+        c.fixes_accepted.load(Ordering::Relaxed),
+        c.odometry_sent.load(Ordering::Relaxed),
+        c.frames_dropped.load(Ordering::Relaxed),
+    ]
+}
+
+fn fix_age(c: &Counters) -> String {
+    match c.last_fix_ns.load(Ordering::Relaxed) {
+        t if t < 0 => "none yet".to_owned(),
+        t => format!("{:.2} s ago", (host_now().0 - t) as f64 * 1e-9),
+    }
+}
+
+fn status_json(c: &Counters) -> serde_json::Value {
+    let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+    serde_json::json!({
+        "state": state_name(c.state.load(Ordering::Relaxed)),
+        "imu_samples": g(&c.imu_samples),
+        "imu_timeouts": g(&c.imu_timeouts),
+        "frames_read": g(&c.frames_read),
+        "frames_dropped": g(&c.frames_dropped),
+        "frames_processed": g(&c.frames_processed),
+        "fixes_accepted": g(&c.fixes_accepted),
+        "fixes_rejected": g(&c.fixes_rejected),
+        "reacquisitions": g(&c.reacquisitions),
+        "odometry_sent": g(&c.odometry_sent),
+        "heartbeats_sent": g(&c.heartbeats_sent),
+        "datagrams_in": g(&c.datagrams_in),
+        "malformed_in": g(&c.malformed_in),
+        "last_fix_age_s": match c.last_fix_ns.load(Ordering::Relaxed) {
+            t if t < 0 => serde_json::Value::Null,
+            t => serde_json::json!((host_now().0 - t) as f64 * 1e-9),
+        },
+    })
+}
+
+/// Replaced atomically: a reader never sees half a file.
+fn write_status(path: &Path, c: &Counters) -> std::io::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&status_json(c))?)?;
+    std::fs::rename(&tmp, path)
+}
+
+fn print_summary(c: &Counters, p: &maploc_rt::Placement, ended: &Ended, elapsed: Duration) {
+    let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+    println!(
+        "run summary: {} after {:.1} s",
+        match ended {
+            Ended::Stopped => "stopped",
+            Ended::SourceEnded => "the recording ended",
+        },
+        elapsed.as_secs_f64()
+    );
+    println!(
+        "  imu samples {} (timeouts {}), depth frames read {}, dropped {}, processed {}",
+        g(&c.imu_samples),
+        g(&c.imu_timeouts),
+        g(&c.frames_read),
+        g(&c.frames_dropped),
+        g(&c.frames_processed)
+    );
+    println!(
+        "  fixes accepted {}, rejected {}, re-acquisitions {}; final state {}",
+        g(&c.fixes_accepted),
+        g(&c.fixes_rejected),
+        g(&c.reacquisitions),
+        state_name(c.state.load(Ordering::Relaxed))
+    );
+    println!(
+        "  mavlink: odometry {}, heartbeats {}, datagrams in {} (malformed {}), estimates not handed to the link {}",
+        g(&c.odometry_sent),
+        g(&c.heartbeats_sent),
+        g(&c.datagrams_in),
+        g(&c.malformed_in),
+        g(&c.estimates_to_link_dropped)
+    );
+    println!(
+        "  threads: imu on cpus {} (SCHED_FIFO {}), cloud on cpus {}",
+        p.imu_cpus_allowed.as_deref().unwrap_or("?"),
+        if p.imu_realtime { "yes" } else { "no" },
+        p.cloud_cpus_allowed.as_deref().unwrap_or("?")
+    );
+}

@@ -1,0 +1,3 @@
+//! `[run]`: where the daemon's IMU and cloud threads run (embeds `maploc_rt::RunParams`).
+
+pub use maploc_rt::RunParams as RunConfig;
