@@ -8,5 +8,6 @@ mod layers;
 mod map_prepare;
 mod pcl_oracle;
 mod register_cli;
+mod run_daemon;
 mod sensors_cli;
 mod simulate_cli;
