@@ -169,6 +169,16 @@ fn a_sequence_streams_valid_mavlink_that_matches_replay_and_ends_with_the_summar
         "{stdout}"
     );
     assert_eq!(s.undecodable, 0, "every datagram a valid MAVLink 2 frame");
+    // The threads where [run] puts them, as /proc/<tid>/status reported from inside them.
+    let cores = std::thread::available_parallelism().unwrap().get();
+    if cores >= 2 {
+        let want = format!("threads: imu on cpus {} (SCHED_FIFO", cores - 1);
+        assert!(stdout.contains(&want), "{want:?} in\n{stdout}");
+        assert!(
+            stdout.contains(&format!("cloud on cpus {}", cores - 2)),
+            "{stdout}"
+        );
+    }
 
     // Our address, on every message.
     for (h, _) in &s.odometry {
@@ -345,6 +355,50 @@ fn timesync_is_answered_and_sigterm_ends_the_sim_source_with_the_summary() {
         out.status
     );
     assert!(stdout.contains("run summary: stopped"), "{stdout}");
+}
+
+#[test]
+fn a_kidnap_is_reported_lost_with_nan_pose_and_the_reacquisition_bumps_reset_counter() {
+    let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    simulate(dir.path(), &["--duration", "6", "--kidnap", "2"]);
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let source = format!("sequence:{}", dir.path().display());
+    let mut child = spawn_run(&["--source", &source], socket.local_addr().unwrap());
+    let (s, out) = collect(&mut child, &socket, Duration::from_secs(90), |_, _| {});
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    let lost: Vec<&ODOMETRY_DATA> = s
+        .odometry
+        .iter()
+        .map(|(_, o)| o)
+        .filter(|o| o.quality == -1)
+        .collect();
+    assert!(!lost.is_empty(), "LOST after the kidnap\n{stdout}");
+    for o in &lost {
+        assert!(
+            o.x.is_nan() && o.y.is_nan() && o.z.is_nan(),
+            "NaN position while LOST"
+        );
+        assert!(o.q.iter().all(|v| v.is_nan()), "NaN quaternion while LOST");
+    }
+    assert!(s
+        .heartbeats
+        .iter()
+        .any(|(_, b)| b.system_status == MavState::MAV_STATE_CRITICAL));
+    let first_lost = s
+        .odometry
+        .iter()
+        .position(|(_, o)| o.quality == -1)
+        .unwrap();
+    let before = s.odometry[first_lost - 1].1.reset_counter;
+    let after = &s.odometry.last().unwrap().1;
+    assert!(after.quality > 0, "tracking again by the end\n{stdout}");
+    assert_eq!(
+        after.reset_counter,
+        before.wrapping_add(1),
+        "one jump, one reset"
+    );
 }
 
 #[test]

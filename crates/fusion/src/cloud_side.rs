@@ -93,6 +93,14 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         &mut self.registrar
     }
 
+    /// Sizes the buffers for frames of `points` pixels, so that a live stream never allocates
+    /// (a frame with more points after filtering than any before would otherwise grow them).
+    pub fn reserve(&mut self, points: usize) {
+        self.filter.reserve(points);
+        self.filtered.points.reserve(points);
+        self.source.points.reserve(points);
+    }
+
     /// The last filtered frame in IMU axes (for drawing and debugging).
     pub fn source(&self) -> &PointCloud {
         &self.source

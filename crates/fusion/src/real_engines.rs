@@ -16,6 +16,10 @@ impl FrameFilter for FilterChain {
     fn filter(&mut self, input: &PointCloud, out: &mut PointCloud) {
         self.apply(input, out);
     }
+
+    fn reserve(&mut self, points: usize) {
+        FilterChain::reserve(self, points);
+    }
 }
 
 /// ICP against a map index built once. Multi-start acquisition is its own set of restarts,

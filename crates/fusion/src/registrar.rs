@@ -57,4 +57,7 @@ pub trait Registrar {
 /// `[frame]` chain). Implemented for `maploc_cloud::filters::FilterChain`.
 pub trait FrameFilter {
     fn filter(&mut self, input: &PointCloud, out: &mut PointCloud);
+    /// Sizes the buffers for frames of up to `points` points (a live stream must not allocate
+    /// when a frame is larger than any before). Nothing by default.
+    fn reserve(&mut self, _points: usize) {}
 }

@@ -220,6 +220,7 @@ where
             .spawn_scoped(s, {
                 let slot = slot.clone();
                 let range = params.depth_range;
+                let pixels = params.frame_size.0 as usize * params.frame_size.1 as usize;
                 move || {
                     let place = pin(cloud_core, None);
                     cloud_loop(
@@ -232,6 +233,7 @@ where
                             corrections: corr_tx,
                         },
                         &range,
+                        pixels,
                         stop,
                         counters,
                     );
@@ -437,6 +439,7 @@ fn cloud_loop<F: FrameFilter, R: Registrar>(
     mut side: CloudSide<F, R>,
     io: CloudIo<'_>,
     range: &DepthRange,
+    pixels: usize,
     stop: &AtomicBool,
     c: &Counters,
 ) {
@@ -444,6 +447,9 @@ fn cloud_loop<F: FrameFilter, R: Registrar>(
         t: MonoTime::ZERO,
         cloud: PointCloud::default(),
     };
+    // Sized for the configured frame once: a larger frame later would grow them mid-flight.
+    frame.cloud.points.reserve(pixels);
+    side.reserve(pixels);
     let mut request_id: u64 = 0;
     while !stop.load(Ordering::Relaxed) {
         let Some(depth) = io.slot.take(FRAME_WAIT) else {

@@ -311,6 +311,16 @@ impl FilterChain {
         &self.params
     }
 
+    /// Sizes the buffers for inputs of up to `points` points (a frame's pixels), so that no
+    /// later call allocates; `out` of [`FilterChain::apply`] needs the same capacity.
+    pub fn reserve(&mut self, points: usize) {
+        if let Some(v) = &mut self.voxel {
+            v.reserve(points);
+        }
+        self.a.points.reserve(points);
+        self.b.points.reserve(points);
+    }
+
     /// Runs the chain on `input`, writing the (unorganized) result into `out`. Buffers
     /// circulate between the chain and `out`, so repeated calls do not allocate once sized.
     pub fn apply(&mut self, input: &PointCloud, out: &mut PointCloud) -> FilterReport {

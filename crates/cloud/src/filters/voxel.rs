@@ -107,6 +107,18 @@ impl VoxelGrid {
         ]
     }
 
+    /// Sizes the buffers for inputs of up to `points` points, so that no later call allocates
+    /// (a live stream must not allocate when a frame first has more voxels than any before).
+    /// The table in use stays sized by the stream, so results are unchanged.
+    pub fn reserve(&mut self, points: usize) {
+        let slots = (points.max(16) * 2).next_power_of_two();
+        if self.slots.len() < slots {
+            self.slots.resize(slots, EMPTY);
+            self.slot_voxel.resize(slots, 0);
+        }
+        self.voxels.reserve(points);
+    }
+
     /// Downsamples `input` into `out` (cleared first, capacity kept): one centroid per occupied
     /// voxel, in PCL's order.
     pub fn apply(&mut self, input: &PointCloud, out: &mut PointCloud) {
@@ -539,6 +551,28 @@ mod tests {
         assert_eq!(VoxelGrid::unpack(a), [-4, 7, -1]);
         let b = vg.pack(&Point::new(100.0, 100.0, -1.5)).unwrap();
         assert!(b < a, "smaller z sorts first regardless of x and y");
+    }
+
+    #[test]
+    fn reserving_for_the_largest_input_means_no_growth_and_the_same_output() {
+        let pts: Vec<Point> = (0..20_000)
+            .map(|i| Point::new((i % 100) as f32, ((i / 100) % 20) as f32, (i / 2000) as f32))
+            .collect();
+        let small = PointCloud::from_points(pts[..500].to_vec());
+        let large = PointCloud::from_points(pts);
+        let (mut plain, mut reserved) = (VoxelGrid::new(1.0), VoxelGrid::new(1.0));
+        reserved.reserve(large.len());
+        let caps = (reserved.slots.capacity(), reserved.voxels.capacity());
+        let (mut a, mut b) = (PointCloud::new(), PointCloud::new());
+        for input in [&small, &large, &small] {
+            plain.apply(input, &mut a);
+            reserved.apply(input, &mut b);
+            assert_eq!(a.points, b.points);
+        }
+        assert_eq!(
+            caps,
+            (reserved.slots.capacity(), reserved.voxels.capacity())
+        );
     }
 
     #[test]
