@@ -313,6 +313,7 @@ fn timesync_is_answered_and_sigterm_ends_the_sim_source_with_the_summary() {
         socket.local_addr().unwrap(),
     );
     let mut asked = false;
+    let mut asked_at = 0;
     let mut terminated = false;
     let request = MavMessage::TIMESYNC(TIMESYNC_DATA {
         tc1: 0,
@@ -330,9 +331,18 @@ fn timesync_is_answered_and_sigterm_ends_the_sim_source_with_the_summary() {
             };
             mavlink::write_v2_msg(&mut frame, header, &request).unwrap();
             socket.send_to(&frame, s.daemon.unwrap()).unwrap();
+            // Garbage of every length, and a truncated frame: counted, never a stall.
+            for n in 0..20usize {
+                let junk: Vec<u8> = (0..n * 37).map(|i| (i * 31 + n) as u8).collect();
+                socket.send_to(&junk, s.daemon.unwrap()).unwrap();
+            }
+            socket
+                .send_to(&frame[..frame.len() / 2], s.daemon.unwrap())
+                .unwrap();
+            asked_at = s.odometry.len();
             asked = true;
         }
-        if !terminated && !s.timesync.is_empty() && s.odometry.len() >= 60 {
+        if !terminated && !s.timesync.is_empty() && s.odometry.len() >= asked_at + 50 {
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
             terminated = true;
@@ -355,6 +365,11 @@ fn timesync_is_answered_and_sigterm_ends_the_sim_source_with_the_summary() {
         out.status
     );
     assert!(stdout.contains("run summary: stopped"), "{stdout}");
+    // 22 datagrams in: the request, 20 of garbage and half a frame; 21 malformed.
+    assert!(
+        stdout.contains("datagrams in 22 (malformed 21)"),
+        "the garbage was read and counted, and the stream went on: {stdout}"
+    );
 }
 
 #[test]
