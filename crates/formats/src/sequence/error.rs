@@ -3,6 +3,7 @@
 use std::io;
 use std::path::PathBuf;
 
+use crate::depth_png::DepthPngError;
 use crate::imu_text::ImuLineError;
 use crate::pcd::PcdError;
 use crate::tum::TumError;
@@ -13,8 +14,8 @@ pub enum LineError {
     #[error(transparent)]
     Imu(#[from] ImuLineError),
     #[error(
-        "expected `cloud_<k>.pcd <t_ms>` (the thesis recorder's `cloud_<k>.pcd<t_ms>` too), \
-         found `{text}`"
+        "expected `cloud_<k>.pcd <t_ms>` or `cloud_<k>.png <t_ms>` (the thesis recorder's \
+         `cloud_<k>.pcd<t_ms>` too), found `{text}`"
     )]
     CloudLine { text: String },
     #[error("time `{text}` is not a finite number of milliseconds")]
@@ -44,6 +45,25 @@ pub enum LineError {
     OriginNotRotation { orthogonality_error: f64, det: f64 },
     #[error("line is not valid UTF-8 text")]
     NotUtf8,
+    #[error("expected `key: value`, found `{text}`")]
+    CameraLine { text: String },
+    #[error(
+        "unknown key `{key}`: the keys are width, height, fx, fy, cx, cy, depth_unit_m, \
+         depth_min_m, depth_max_m"
+    )]
+    CameraKey { key: String },
+    #[error("`{key}` is given twice")]
+    CameraDuplicate { key: &'static str },
+    #[error("`{key}: {text}`: the value is not a number")]
+    CameraValue { key: &'static str, text: String },
+    #[error("`{key}` is missing (width, height, fx, fy, cx and cy are required)")]
+    CameraMissing { key: &'static str },
+    #[error("`{key}: {value}`: must be {want}")]
+    CameraRange {
+        key: &'static str,
+        value: f64,
+        want: &'static str,
+    },
 }
 
 /// A sequence could not be read or written.
@@ -70,6 +90,39 @@ pub enum SequenceError {
         cloud: PathBuf,
         #[source]
         source: PcdError,
+    },
+    #[error("{}:{line}: depth image {}: {source}", index.display(), cloud.display())]
+    DepthImage {
+        index: PathBuf,
+        line: usize,
+        cloud: PathBuf,
+        #[source]
+        source: DepthPngError,
+    },
+    #[error(
+        "{}:{line}: depth image {} is {found_w}x{found_h} but {} says {camera_w}x{camera_h}",
+        index.display(), cloud.display(), camera_file.display()
+    )]
+    DepthImageSize {
+        index: PathBuf,
+        line: usize,
+        cloud: PathBuf,
+        camera_file: PathBuf,
+        found_w: u32,
+        found_h: u32,
+        camera_w: u32,
+        camera_h: u32,
+    },
+    #[error(
+        "{}:{line}: cloud {} is a depth image but {} is missing: it gives the intrinsics and \
+         depth unit (see maploc_formats::sequence::camera)",
+        index.display(), cloud.display(), camera_file.display()
+    )]
+    MissingCamera {
+        index: PathBuf,
+        line: usize,
+        cloud: PathBuf,
+        camera_file: PathBuf,
     },
     #[error("{}:{line}: cloud file {} does not exist", index.display(), cloud.display())]
     MissingCloud {

@@ -5,7 +5,10 @@
 //!   map.pcd
 //!   sequence_<n>/
 //!     clouds/cloud_<k>.pcd        organized frames in CAM, k = 1, 2, ... (ours: binary_compressed)
-//!     clouds_data.txt             `cloud_<k>.pcd <t_ms>` per frame
+//!     clouds/cloud_<k>.png        or: the frame's raw 16-bit depth image (about 0.1 MB at VGA
+//!                                 where the PCD takes 1-4 MB), projected on reading
+//!     depth_camera.txt            the PNG frames' intrinsics and depth unit ([`camera`])
+//!     clouds_data.txt             `cloud_<k>.pcd <t_ms>` (or `cloud_<k>.png <t_ms>`) per frame
 //!     imus_data.txt               `imu_<k> <t_ms> qx qy qz qw wx wy wz ax ay az [mx my mz]`
 //!     parameters.txt              `Cld_instances: <N>` / `Imu_instances: <M>`
 //!     origin.txt                  t_map_imu at the start, 3x4 [R | t] row by row
@@ -25,10 +28,13 @@
 //! counted lines are parsed; other disagreements become warnings. Without `parameters.txt` every
 //! complete line is used. Every malformed line is a [`SequenceError`] naming file and line.
 
+pub mod camera;
 mod error;
 mod read;
 mod write;
 
+#[cfg(test)]
+mod depth_tests;
 #[cfg(test)]
 mod tests;
 
@@ -38,10 +44,12 @@ use maploc_geom::PointCloud;
 
 use crate::pcd::{read_pcd, write_pcd, Encoding, PcdError};
 
+pub use camera::DepthCamera;
 pub use error::{LineError, SequenceError};
 pub use read::{
-    parse_cloud_line, read_calibration, read_imu_file, read_imu_file_with_warnings, read_origin,
-    read_sequence, read_sequence_with_warnings, FrameEntry, SequenceIndex,
+    parse_cloud_entry, parse_cloud_line, read_calibration, read_imu_file,
+    read_imu_file_with_warnings, read_origin, read_sequence, read_sequence_with_warnings,
+    CloudFormat, FrameEntry, SequenceIndex,
 };
 pub use write::{
     write_imu_file, write_imu_records, write_origin, write_sequence, SequenceCounts, SequenceWriter,
@@ -58,6 +66,7 @@ pub mod files {
     pub const CALIBRATION: &str = "imu_calibration.txt";
     pub const CALIBRATION_PARAMS: &str = "imu_calibration_params.txt";
     pub const GROUND_TRUTH: &str = "groundtruth.txt";
+    pub const DEPTH_CAMERA: &str = "depth_camera.txt";
 }
 
 /// `<map_dir>/sequence_<n>`.

@@ -5,11 +5,31 @@ use std::path::{Path, PathBuf};
 use maploc_geom::{CloudFrame, ImuRecord, MonoTime, PointCloud, Pose, Sequence, StampedPose};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 
+use super::camera::DepthCamera;
 use super::error::{LineError, SequenceError};
 use super::{files, sequence_dir};
+use crate::depth_png::{read_depth_png_into, DepthImage};
 use crate::imu_text::parse_imu_line;
 use crate::pcd::PcdReader;
 use crate::tum::read_tum;
+
+/// How a frame is stored in `clouds/`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum CloudFormat {
+    /// `cloud_<k>.pcd`: the organized CAM cloud.
+    Pcd,
+    /// `cloud_<k>.png`: the raw depth image, projected with `depth_camera.txt`.
+    Png,
+}
+
+impl CloudFormat {
+    pub fn extension(self) -> &'static str {
+        match self {
+            CloudFormat::Pcd => "pcd",
+            CloudFormat::Png => "png",
+        }
+    }
+}
 
 /// One line of `clouds_data.txt`.
 #[derive(Clone, Debug, PartialEq)]
@@ -18,8 +38,9 @@ pub struct FrameEntry {
     pub index: u64,
     /// Capture time on the sequence clock.
     pub t: MonoTime,
-    /// `clouds/cloud_<k>.pcd`.
+    /// `clouds/cloud_<k>.pcd` or `clouds/cloud_<k>.png`.
     pub path: PathBuf,
+    pub format: CloudFormat,
     /// 1-based line in `clouds_data.txt` (for error messages).
     pub line: usize,
 }
@@ -36,9 +57,12 @@ pub struct SequenceIndex {
     pub calibration: Vec<ImuRecord>,
     /// `groundtruth.txt` (TUM), empty when absent.
     pub ground_truth: Vec<StampedPose>,
+    /// `depth_camera.txt`, present when the frames are depth images.
+    pub camera: Option<DepthCamera>,
     /// Disagreements that did not stop the read (counts, missing optional files).
     pub warnings: Vec<String>,
     pcd: PcdReader,
+    depth: DepthImage,
 }
 
 impl SequenceIndex {
@@ -64,6 +88,19 @@ impl SequenceIndex {
         };
         let clouds_path = dir.join(files::CLOUDS);
         let frames = read_clouds_index(&clouds_path, &dir, cld_count, &mut warnings)?;
+        let camera_path = dir.join(files::DEPTH_CAMERA);
+        let camera = match frames.iter().find(|f| f.format == CloudFormat::Png) {
+            Some(_) if camera_path.exists() => Some(DepthCamera::read(&camera_path)?),
+            Some(png) => {
+                return Err(SequenceError::MissingCamera {
+                    index: clouds_path,
+                    line: png.line,
+                    cloud: png.path.clone(),
+                    camera_file: camera_path,
+                })
+            }
+            None => None,
+        };
         let imu_path = dir.join(files::IMUS);
         let imu = read_imu_lines(&imu_path, imu_count, &mut warnings)?;
         let origin = read_origin(dir.join(files::ORIGIN))?;
@@ -82,8 +119,10 @@ impl SequenceIndex {
             origin,
             calibration,
             ground_truth,
+            camera,
             warnings,
             pcd: PcdReader::new(),
+            depth: DepthImage::default(),
         })
     }
 
@@ -94,14 +133,50 @@ impl SequenceIndex {
         cloud: &mut PointCloud,
     ) -> Result<MonoTime, SequenceError> {
         let entry = &self.frames[i];
-        self.pcd
-            .read_into(&entry.path, cloud)
-            .map_err(|source| SequenceError::Cloud {
-                index: self.dir.join(files::CLOUDS),
-                line: entry.line,
-                cloud: entry.path.clone(),
-                source,
-            })?;
+        let index = || self.dir.join(files::CLOUDS);
+        match (entry.format, &self.camera) {
+            (CloudFormat::Pcd, _) => {
+                self.pcd
+                    .read_into(&entry.path, cloud)
+                    .map_err(|source| SequenceError::Cloud {
+                        index: index(),
+                        line: entry.line,
+                        cloud: entry.path.clone(),
+                        source,
+                    })?
+            }
+            (CloudFormat::Png, Some(camera)) => {
+                read_depth_png_into(&entry.path, &mut self.depth).map_err(|source| {
+                    SequenceError::DepthImage {
+                        index: index(),
+                        line: entry.line,
+                        cloud: entry.path.clone(),
+                        source,
+                    }
+                })?;
+                if (self.depth.width, self.depth.height) != (camera.width, camera.height) {
+                    return Err(SequenceError::DepthImageSize {
+                        index: index(),
+                        line: entry.line,
+                        cloud: entry.path.clone(),
+                        camera_file: self.dir.join(files::DEPTH_CAMERA),
+                        found_w: self.depth.width,
+                        found_h: self.depth.height,
+                        camera_w: camera.width,
+                        camera_h: camera.height,
+                    });
+                }
+                camera.project_into(&self.depth, cloud);
+            }
+            (CloudFormat::Png, None) => {
+                return Err(SequenceError::MissingCamera {
+                    index: index(),
+                    line: entry.line,
+                    cloud: entry.path.clone(),
+                    camera_file: self.dir.join(files::DEPTH_CAMERA),
+                })
+            }
+        }
         Ok(entry.t)
     }
 
@@ -194,7 +269,7 @@ pub fn read_imu_file_with_warnings(
 
 /// The lines of a text file with their 1-based numbers, blank lines skipped. An unterminated
 /// last line is flagged (`false`) so a caller can drop a half-written entry.
-fn read_lines(path: &Path) -> Result<Vec<(usize, String, bool)>, SequenceError> {
+pub(super) fn read_lines(path: &Path) -> Result<Vec<(usize, String, bool)>, SequenceError> {
     let bytes = std::fs::read(path).map_err(SequenceError::io(path))?;
     let mut out = Vec::new();
     let mut rest: &[u8] = &bytes;
@@ -292,13 +367,27 @@ fn read_imu_lines(
 
 /// Parses `cloud_<k>.pcd <t_ms>`, also without the space (the thesis recorder's defect).
 pub fn parse_cloud_line(text: &str) -> Result<(u64, MonoTime), LineError> {
+    parse_cloud_entry(text).map(|(k, _, t)| (k, t))
+}
+
+/// Parses `cloud_<k>.pcd <t_ms>` or `cloud_<k>.png <t_ms>` (the space optional, as the thesis
+/// recorder left it out).
+pub fn parse_cloud_entry(text: &str) -> Result<(u64, CloudFormat, MonoTime), LineError> {
     let bad = || LineError::CloudLine {
         text: text.to_owned(),
     };
     let rest = text.strip_prefix("cloud_").ok_or_else(bad)?;
     let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
     let k: u64 = rest[..digits].parse().map_err(|_| bad())?;
-    let time = rest[digits..].strip_prefix(".pcd").ok_or_else(bad)?.trim();
+    let rest = &rest[digits..];
+    let (format, time) = [CloudFormat::Pcd, CloudFormat::Png]
+        .into_iter()
+        .find_map(|f| {
+            rest.strip_prefix('.')
+                .and_then(|r| r.strip_prefix(f.extension()))
+                .map(|t| (f, t.trim()))
+        })
+        .ok_or_else(bad)?;
     if time.is_empty() || time.split_ascii_whitespace().count() != 1 {
         return Err(bad());
     }
@@ -310,7 +399,7 @@ pub fn parse_cloud_line(text: &str) -> Result<(u64, MonoTime), LineError> {
             text: time.to_owned(),
         });
     }
-    Ok((k, MonoTime::from_millis_f64(ms)))
+    Ok((k, format, MonoTime::from_millis_f64(ms)))
 }
 
 fn read_clouds_index(
@@ -322,7 +411,8 @@ fn read_clouds_index(
     let lines = take_counted(path, read_lines(path)?, count, "cloud lines", warnings);
     let mut out: Vec<FrameEntry> = Vec::with_capacity(lines.len());
     for (line_no, text, _) in lines {
-        let (k, t) = parse_cloud_line(&text).map_err(|e| SequenceError::line(path, line_no, e))?;
+        let (k, format, t) =
+            parse_cloud_entry(&text).map_err(|e| SequenceError::line(path, line_no, e))?;
         if let Some(p) = out.last() {
             if k <= p.index {
                 let kind = LineError::IndexNotIncreasing {
@@ -339,7 +429,9 @@ fn read_clouds_index(
                 return Err(SequenceError::line(path, line_no, kind));
             }
         }
-        let cloud = dir.join(files::CLOUDS_DIR).join(format!("cloud_{k}.pcd"));
+        let cloud = dir
+            .join(files::CLOUDS_DIR)
+            .join(format!("cloud_{k}.{}", format.extension()));
         if !cloud.is_file() {
             return Err(SequenceError::MissingCloud {
                 index: path.to_owned(),
@@ -351,6 +443,7 @@ fn read_clouds_index(
             index: k,
             t,
             path: cloud,
+            format,
             line: line_no,
         });
     }

@@ -14,8 +14,10 @@ use std::path::{Path, PathBuf};
 
 use maploc_geom::{CloudFrame, ImuRecord, MonoTime, Pose, Sequence, StampedPose};
 
+use super::camera::DepthCamera;
 use super::error::SequenceError;
 use super::{files, sequence_dir};
+use crate::depth_png::{write_depth_png, DepthImage};
 use crate::imu_text::format_imu_line;
 use crate::pcd::{Encoding, PcdWriter};
 use crate::tum::write_tum;
@@ -70,7 +72,7 @@ impl LineFile {
 }
 
 /// Writes a whole small file, synced.
-fn write_synced(path: &Path, text: &str) -> Result<(), SequenceError> {
+pub(super) fn write_synced(path: &Path, text: &str) -> Result<(), SequenceError> {
     let mut f = File::create(path).map_err(SequenceError::io(path))?;
     f.write_all(text.as_bytes())
         .and_then(|()| f.sync_all())
@@ -210,17 +212,44 @@ impl SequenceWriter {
                 path: path.clone(),
                 what: e.to_string(),
             })?;
+        self.push_cloud_line(&name, frame.t)
+    }
+
+    /// Writes the frame's raw depth image as `clouds/cloud_<k>.png` and appends its index line;
+    /// [`SequenceWriter::write_camera`] gives the reader its intrinsics and unit.
+    pub fn append_depth_frame(
+        &mut self,
+        t: MonoTime,
+        image: &DepthImage,
+    ) -> Result<(), SequenceError> {
+        check_order(&self.dir.join(files::CLOUDS), self.last_frame_t, t)?;
+        let k = self.frames + 1;
+        let name = format!("cloud_{k}.png");
+        let path = self.dir.join(files::CLOUDS_DIR).join(&name);
+        write_depth_png(&path, image).map_err(|e| SequenceError::Unwritable {
+            path: path.clone(),
+            what: e.to_string(),
+        })?;
+        self.push_cloud_line(&name, t)
+    }
+
+    fn push_cloud_line(&mut self, name: &str, t: MonoTime) -> Result<(), SequenceError> {
         self.clouds_unsynced = true;
-        self.last_frame_t = Some(frame.t);
-        let t_ms = self.ms(frame.t);
+        self.last_frame_t = Some(t);
+        let t_ms = self.ms(t);
         use std::fmt::Write as _;
         let _ = writeln!(self.clouds.buf, "{name} {t_ms:.3}");
         self.clouds.pending += 1;
-        self.frames = k;
+        self.frames += 1;
         if self.clouds.due() {
             self.flush_clouds()?;
         }
         Ok(())
+    }
+
+    /// Writes `depth_camera.txt`, which the PNG frames need to be read.
+    pub fn write_camera(&self, camera: &DepthCamera) -> Result<(), SequenceError> {
+        camera.write(self.dir.join(files::DEPTH_CAMERA))
     }
 
     /// Appends one IMU record to `imus_data.txt`.
