@@ -24,6 +24,7 @@
 pub mod config;
 pub mod imu;
 pub mod jet;
+pub mod pose_imu;
 pub mod render;
 pub mod scene;
 pub mod surface;
@@ -36,6 +37,7 @@ pub use config::{
     OriginError, SceneKind, SimConfig, TrajectoryKind,
 };
 pub use imu::TrueBias;
+pub use pose_imu::{imu_from_poses, PoseImu, PoseSpline};
 pub use scene::Scene;
 pub use simulate::{simulate, simulate_with_progress, KidnapJump, SimOutput};
 pub use trajectory::{MotionState, Trajectory};
