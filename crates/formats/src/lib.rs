@@ -1,7 +1,8 @@
 //! maploc-formats: file formats over Read/Write — PCD (PCL's point cloud files), 16-bit depth
-//! PNGs, the thesis sequence layout, TUM trajectories.
+//! PNGs, the thesis sequence layout, TUM trajectories, public RGB-D dataset layouts.
 
 pub mod broad_csv;
+pub mod dataset;
 pub mod depth_png;
 pub mod imu_text;
 pub mod pcd;
