@@ -26,6 +26,9 @@ struct Cli {
 enum Command {
     /// Trajectory error (ATE, RPE) of an estimate against ground truth, TUM files; as evo.
     Eval(cmd::eval::EvalArgs),
+    /// A public RGB-D dataset (7-Scenes, 3DMatch split, TUM RGB-D, Redwood) as a sequence, with
+    /// an IMU synthesized from its poses.
+    Import(cmd::import::ImportArgs),
     /// Prior-map tools.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
@@ -54,6 +57,7 @@ fn main() -> std::process::ExitCode {
     init_logging(cli.verbose);
     let result = match cli.command {
         Command::Eval(a) => cmd::eval::run(a),
+        Command::Import(a) => cmd::import::run(a),
         Command::Map(c) => cmd::map::run(c),
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Ahrs(a) => cmd::ahrs::run(a),

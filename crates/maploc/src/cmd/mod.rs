@@ -3,9 +3,11 @@
 pub mod ahrs;
 pub mod bench;
 pub mod calibrate;
+pub mod dataset;
 pub mod demo;
 pub mod devices;
 pub mod eval;
+pub mod import;
 pub mod map;
 pub mod register;
 pub mod replay;
