@@ -4,6 +4,7 @@
 //! voxel grid, SOR, ROR; flags override single steps), prints what each step removed, writes
 //! `OUT.pcd` and the sidecar `OUT.pcd.prepared.toml` that marks it as prepared
 //! (`config::map::prepared_sidecar`), so `replay`/`run` load it without filtering again.
+//! `maploc map build` ([`super::map_build`]) makes a map from posed depth frames.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -26,11 +27,15 @@ pub enum MapCommand {
     /// Filter a raw map once (NaN, voxel, SOR, ROR from [map]; flags override) and mark the
     /// result as prepared.
     Prepare(PrepareArgs),
+    /// Fuse posed depth frames (a dataset folder, or a sequence and a trajectory) into a
+    /// prepared map: voxel centroids of what several frames saw.
+    Build(super::map_build::BuildArgs),
 }
 
 pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
     match cmd {
         MapCommand::Prepare(args) => prepare(&args),
+        MapCommand::Build(args) => super::map_build::run(&args),
     }
 }
 

@@ -9,6 +9,7 @@ pub mod devices;
 pub mod eval;
 pub mod import;
 pub mod map;
+pub mod map_build;
 pub mod register;
 pub mod replay;
 pub mod simulate;
