@@ -496,3 +496,67 @@ fn map_build_and_import_errors_name_what_is_wrong() {
     ]));
     assert!(e.contains("late.txt:1"), "{e}");
 }
+
+#[test]
+fn a_map_built_from_an_imported_sequence_equals_the_one_built_from_its_dataset() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gravity = format!("--gravity={REDWOOD_GRAVITY}");
+    let from_dataset = tmp.path().join("dataset.pcd");
+    stdout_ok(&maploc(&[
+        "map",
+        "build",
+        path(&from_dataset),
+        "--dataset",
+        &redwood(),
+        &gravity,
+    ]));
+    stdout_ok(&maploc(&["import", &redwood(), path(tmp.path()), &gravity]));
+    let from_sequence = tmp.path().join("sequence.pcd");
+    let seq = tmp.path().join("sequence_1");
+    stdout_ok(&maploc(&[
+        "map",
+        "build",
+        path(&from_sequence),
+        "--sequence",
+        path(&seq),
+    ]));
+    let (a, b) = (
+        read_pcd(&from_dataset).unwrap(),
+        read_pcd(&from_sequence).unwrap(),
+    );
+    // Same frames and poses (through t_map_imu and back, ~1e-16): the same voxels, to rounding.
+    assert!(
+        a.len().abs_diff(b.len()) <= a.len() / 1000,
+        "{} vs {}",
+        a.len(),
+        b.len()
+    );
+    let close = a
+        .points
+        .iter()
+        .zip(&b.points)
+        .filter(|(p, q)| (*p - *q).norm() < 1e-4)
+        .count();
+    assert!(close >= a.len() * 99 / 100, "{close} of {}", a.len());
+}
+
+#[test]
+fn import_refuses_to_overwrite_a_sequence() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gravity = format!("--gravity={REDWOOD_GRAVITY}");
+    stdout_ok(&maploc(&["import", &redwood(), path(tmp.path()), &gravity]));
+    let e = stderr_failed(&maploc(&["import", &redwood(), path(tmp.path()), &gravity]));
+    assert!(
+        e.contains("clouds_data.txt") && e.contains("already exists"),
+        "{e}"
+    );
+    stdout_ok(&maploc(&[
+        "import",
+        &redwood(),
+        path(tmp.path()),
+        &gravity,
+        "-s",
+        "2",
+    ]));
+    assert!(tmp.path().join("sequence_2/parameters.txt").is_file());
+}
