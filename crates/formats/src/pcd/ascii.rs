@@ -109,14 +109,17 @@ pub(crate) fn read(
 }
 
 /// Appends one `x y z` line per point to `buf`.
-pub(crate) fn write(points: &[Point], buf: &mut Vec<u8>) {
+pub(crate) fn write(columns: &[&[Point]], buf: &mut Vec<u8>) {
     use std::io::Write;
-    for p in points {
-        for (i, v) in [p.x, p.y, p.z].into_iter().enumerate() {
-            if i > 0 {
-                buf.push(b' ');
+    for i in 0..columns.first().map_or(0, |c| c.len()) {
+        for (j, c) in columns.iter().enumerate() {
+            let p = c[i];
+            for (k, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+                if j + k > 0 {
+                    buf.push(b' ');
+                }
+                write_value(buf, v);
             }
-            write_value(buf, v);
         }
         buf.push(b'\n');
     }
@@ -144,7 +147,7 @@ mod tests {
             Point::new(f32::INFINITY, f32::MIN_POSITIVE / 4.0, 3.4e38),
         ];
         let mut buf = Vec::new();
-        write(&pts, &mut buf);
+        write(&[&pts], &mut buf);
         let text = String::from_utf8(buf).unwrap();
         assert_eq!(text.lines().next().unwrap(), "nan -0.0 1e-30");
         for (line, p) in text.lines().zip(&pts) {

@@ -133,28 +133,35 @@ fn value(data: &[u8], at: usize, f64: bool) -> f32 {
 }
 
 /// Appends packed `x y z` float32 records.
-pub(crate) fn write_binary(points: &[Point], buf: &mut Vec<u8>) {
-    buf.reserve(points.len() * 12);
-    for p in points {
-        buf.extend_from_slice(&p.x.to_le_bytes());
-        buf.extend_from_slice(&p.y.to_le_bytes());
-        buf.extend_from_slice(&p.z.to_le_bytes());
+/// Appends packed records: per point, the x y z of each column in turn (points, then normals).
+pub(crate) fn write_binary(columns: &[&[Point]], buf: &mut Vec<u8>) {
+    let n = columns.first().map_or(0, |c| c.len());
+    buf.reserve(n * 12 * columns.len());
+    for i in 0..n {
+        for c in columns {
+            let p = c[i];
+            buf.extend_from_slice(&p.x.to_le_bytes());
+            buf.extend_from_slice(&p.y.to_le_bytes());
+            buf.extend_from_slice(&p.z.to_le_bytes());
+        }
     }
 }
 
-/// Appends the size words and the LZF block of a field-major `x... y... z...` layout.
-/// `soa` is scratch. The caller has checked that `12 * points.len()` fits a u32.
+/// Appends the size words and the LZF block of a field-major `x... y... z... [nx... ny...
+/// nz...]` layout. `soa` is scratch. The caller has checked that the layout fits a u32.
 pub(crate) fn write_compressed(
-    points: &[Point],
+    columns: &[&[Point]],
     buf: &mut Vec<u8>,
     soa: &mut Vec<u8>,
     lzf: &mut Compressor,
 ) {
     soa.clear();
-    soa.reserve(points.len() * 12);
-    for axis in 0..3 {
-        for p in points {
-            soa.extend_from_slice(&p[axis].to_le_bytes());
+    soa.reserve(columns.first().map_or(0, |c| c.len()) * 12 * columns.len());
+    for c in columns {
+        for axis in 0..3 {
+            for p in c.iter() {
+                soa.extend_from_slice(&p[axis].to_le_bytes());
+            }
         }
     }
     let words = buf.len();

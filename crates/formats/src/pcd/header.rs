@@ -423,25 +423,37 @@ fn parse_viewpoint(values: &[&str], line: usize, file: &str) -> Result<Isometry3
     ))
 }
 
-/// Writes a v0.7 header for an XYZ float32 cloud (PCL's own layout and key order).
+/// Writes a v0.7 header for an XYZ float32 cloud (PCL's own layout and key order), with
+/// PCL's `normal_x normal_y normal_z` float32 fields after x y z when `normals` is set.
 pub(crate) fn write<W: Write>(
     w: &mut W,
     width: u32,
     height: u32,
     viewpoint: &Isometry3<f32>,
     data: Encoding,
+    normals: bool,
 ) -> std::io::Result<()> {
     let t = viewpoint.translation.vector;
     let q = viewpoint.rotation.quaternion();
     let points = width as u64 * height as u64;
+    let (fields, size, kind, count) = if normals {
+        (
+            "x y z normal_x normal_y normal_z",
+            "4 4 4 4 4 4",
+            "F F F F F F",
+            "1 1 1 1 1 1",
+        )
+    } else {
+        ("x y z", "4 4 4", "F F F", "1 1 1")
+    };
     write!(
         w,
         "# .PCD v0.7 - Point Cloud Data file format\n\
          VERSION 0.7\n\
-         FIELDS x y z\n\
-         SIZE 4 4 4\n\
-         TYPE F F F\n\
-         COUNT 1 1 1\n\
+         FIELDS {fields}\n\
+         SIZE {size}\n\
+         TYPE {kind}\n\
+         COUNT {count}\n\
          WIDTH {width}\n\
          HEIGHT {height}\n\
          VIEWPOINT {} {} {} {} {} {} {}\n\

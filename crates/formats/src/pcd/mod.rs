@@ -6,8 +6,9 @@
 //!   `binary_compressed`. Any malformed input is a [`PcdError`] naming the file and the header
 //!   line, data line/column or byte offset; on error the destination cloud is left empty, never
 //!   partly filled. Points are in the file's frame and units (metres for maploc's files).
-//! - Writing: `VERSION 0.7`, `FIELDS x y z` float32, organized or not, NaN preserved, in any
-//!   of the three encodings ([`Encoding::Binary`] by default).
+//! - Writing: `VERSION 0.7`, `FIELDS x y z` float32 (and `normal_x normal_y normal_z` with
+//!   [`PcdWriter::write_with_normals`]), organized or not, NaN preserved, in any of the three
+//!   encodings ([`Encoding::Binary`] by default).
 //!
 //! [`PcdReader`] and [`PcdWriter`] keep their scratch buffers, so reading or writing one frame
 //! after another does not allocate once the buffers have grown; the free functions are the

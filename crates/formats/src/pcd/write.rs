@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use maploc_geom::PointCloud;
+use maploc_geom::{Point, PointCloud};
 
 use super::error::{Location, PcdError, PcdErrorKind};
 use super::lzf::Compressor;
@@ -30,13 +30,34 @@ impl PcdWriter {
         cloud: &PointCloud,
         encoding: Encoding,
     ) -> Result<(), PcdError> {
-        let path = path.as_ref();
+        self.write_file(path.as_ref(), cloud, None, encoding)
+    }
+
+    /// As [`PcdWriter::write`], with one normal per point as PCL's `normal_x normal_y
+    /// normal_z` fields (NaN where a point has none), as `pcl::PointNormal` files have them.
+    pub fn write_with_normals(
+        &mut self,
+        path: impl AsRef<Path>,
+        cloud: &PointCloud,
+        normals: &[Point],
+        encoding: Encoding,
+    ) -> Result<(), PcdError> {
+        self.write_file(path.as_ref(), cloud, Some(normals), encoding)
+    }
+
+    fn write_file(
+        &mut self,
+        path: &Path,
+        cloud: &PointCloud,
+        normals: Option<&[Point]>,
+        encoding: Encoding,
+    ) -> Result<(), PcdError> {
         let name = path.display().to_string();
         let io = |action: &'static str| {
             let name = name.clone();
             move |source| PcdError::new(&name, Location::File, PcdErrorKind::Io { action, source })
         };
-        self.encode(&name, cloud, encoding)?;
+        self.encode(&name, cloud, normals, encoding)?;
         let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
         tmp_name.push(".partial");
         let tmp = path.with_file_name(tmp_name);
@@ -63,7 +84,7 @@ impl PcdWriter {
         cloud: &PointCloud,
         encoding: Encoding,
     ) -> Result<(), PcdError> {
-        self.encode(name, cloud, encoding)?;
+        self.encode(name, cloud, None, encoding)?;
         writer
             .write_all(&self.buf)
             .and_then(|()| writer.flush())
@@ -84,6 +105,7 @@ impl PcdWriter {
         &mut self,
         name: &str,
         cloud: &PointCloud,
+        normals: Option<&[Point]>,
         encoding: Encoding,
     ) -> Result<(), PcdError> {
         let invalid =
@@ -95,7 +117,15 @@ impl PcdWriter {
                 cloud.width, cloud.height
             )));
         }
-        if encoding == Encoding::BinaryCompressed && n * 12 > u32::MAX as u64 {
+        if let Some(normals) = normals.filter(|m| m.len() as u64 != n) {
+            return Err(invalid(format!(
+                "{} normals for {n} points: give one per point",
+                normals.len()
+            )));
+        }
+        let columns: Vec<&[Point]> = std::iter::once(&cloud.points[..]).chain(normals).collect();
+        if encoding == Encoding::BinaryCompressed && n * 12 * columns.len() as u64 > u32::MAX as u64
+        {
             return Err(invalid(format!(
                 "{n} points do not fit binary_compressed's 32-bit sizes: use binary"
             )));
@@ -113,18 +143,112 @@ impl PcdWriter {
             (cloud.width, cloud.height)
         };
         self.buf.clear();
-        header::write(&mut self.buf, width, height, vp, encoding)
-            .expect("writing to a Vec cannot fail");
+        header::write(
+            &mut self.buf,
+            width,
+            height,
+            vp,
+            encoding,
+            normals.is_some(),
+        )
+        .expect("writing to a Vec cannot fail");
         match encoding {
-            Encoding::Ascii => ascii::write(&cloud.points, &mut self.buf),
-            Encoding::Binary => binary::write_binary(&cloud.points, &mut self.buf),
+            Encoding::Ascii => ascii::write(&columns, &mut self.buf),
+            Encoding::Binary => binary::write_binary(&columns, &mut self.buf),
             Encoding::BinaryCompressed => binary::write_compressed(
-                &cloud.points,
+                &columns,
                 &mut self.buf,
                 &mut self.soa,
                 self.lzf.get_or_insert_with(Compressor::new),
             ),
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod normal_tests {
+    use super::*;
+    use crate::pcd::read_pcd;
+
+    fn sample() -> (PointCloud, Vec<Point>) {
+        let cloud =
+            PointCloud::from_points(vec![Point::new(1.0, 2.0, 3.0), Point::new(-1.5, 0.25, 8.0)]);
+        let normals = vec![
+            Point::new(0.0, 0.0, 1.0),
+            Point::new(f32::NAN, f32::NAN, f32::NAN),
+        ];
+        (cloud, normals)
+    }
+
+    fn body(bytes: &[u8]) -> (&str, &[u8]) {
+        let at = bytes.windows(5).position(|w| w == b"DATA ").unwrap();
+        let end = at + bytes[at..].iter().position(|&b| b == b'\n').unwrap() + 1;
+        (std::str::from_utf8(&bytes[..end]).unwrap(), &bytes[end..])
+    }
+
+    fn f32_at(b: &[u8], i: usize) -> f32 {
+        f32::from_le_bytes(b[4 * i..4 * i + 4].try_into().unwrap())
+    }
+
+    #[test]
+    fn normals_are_written_as_pcl_point_normal_fields_in_every_encoding() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cloud, normals) = sample();
+        for encoding in [
+            Encoding::Ascii,
+            Encoding::Binary,
+            Encoding::BinaryCompressed,
+        ] {
+            let path = dir.path().join(format!("{}.pcd", encoding.keyword()));
+            PcdWriter::new()
+                .write_with_normals(&path, &cloud, &normals, encoding)
+                .unwrap();
+            assert_eq!(
+                read_pcd(&path).unwrap().points,
+                cloud.points,
+                "{encoding:?}"
+            );
+            let bytes = std::fs::read(&path).unwrap();
+            let (header, data) = body(&bytes);
+            assert!(header.contains("FIELDS x y z normal_x normal_y normal_z\nSIZE 4 4 4 4 4 4\nTYPE F F F F F F\nCOUNT 1 1 1 1 1 1\n"), "{header}");
+            match encoding {
+                Encoding::Ascii => {
+                    let text = std::str::from_utf8(data).unwrap();
+                    assert_eq!(text, "1.0 2.0 3.0 0.0 0.0 1.0\n-1.5 0.25 8.0 nan nan nan\n");
+                }
+                Encoding::Binary => {
+                    assert_eq!(data.len(), 2 * 24);
+                    assert_eq!(f32_at(data, 5), 1.0);
+                    assert_eq!(f32_at(data, 6), -1.5);
+                    assert!(f32_at(data, 9).is_nan());
+                }
+                Encoding::BinaryCompressed => {
+                    let size = u32::from_le_bytes(data[4..8].try_into().unwrap()) as usize;
+                    let mut soa = Vec::new();
+                    crate::pcd::lzf::decompress(&data[8..], size, &mut soa).unwrap();
+                    // Field-major: x x y y z z nx nx ny ny nz nz.
+                    assert_eq!(soa.len(), 48);
+                    assert_eq!((f32_at(&soa, 1), f32_at(&soa, 10)), (-1.5, 1.0));
+                    assert!(f32_at(&soa, 11).is_nan());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_normal_count_that_is_not_the_point_count_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cloud, normals) = sample();
+        let path = dir.path().join("n.pcd");
+        let e = PcdWriter::new()
+            .write_with_normals(&path, &cloud, &normals[..1], Encoding::Binary)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("n.pcd") && e.contains("1 normals for 2 points"),
+            "{e}"
+        );
+        assert!(!path.exists());
     }
 }
