@@ -560,3 +560,32 @@ fn import_refuses_to_overwrite_a_sequence() {
     ]));
     assert!(tmp.path().join("sequence_2/parameters.txt").is_file());
 }
+
+#[test]
+fn map_build_writes_normals_when_asked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gravity = format!("--gravity={REDWOOD_GRAVITY}");
+    let (plain, with) = (tmp.path().join("plain.pcd"), tmp.path().join("normals.pcd"));
+    let data = redwood();
+    for (p, extra) in [(&plain, None), (&with, Some("--normals"))] {
+        let mut a = vec!["map", "build", path(p), "--dataset", &data, &gravity];
+        a.extend(extra);
+        stdout_ok(&maploc(&a));
+    }
+    let bytes = std::fs::read(&with).unwrap();
+    let header = String::from_utf8_lossy(&bytes[..300]);
+    assert!(
+        header.contains("FIELDS x y z normal_x normal_y normal_z"),
+        "{header}"
+    );
+    assert_eq!(
+        read_pcd(&with).unwrap().points,
+        read_pcd(&plain).unwrap().points
+    );
+    // replay's loader takes the map as is: its sidecar matches the file with normals.
+    let sidecar = std::fs::read_to_string(tmp.path().join("normals.pcd.prepared.toml")).unwrap();
+    assert!(
+        sidecar.contains(&format!("map_bytes = {}", bytes.len())),
+        "{sidecar}"
+    );
+}

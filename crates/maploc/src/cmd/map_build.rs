@@ -67,6 +67,10 @@ pub struct BuildArgs {
     /// PCD encoding of OUT.
     #[arg(long, value_enum, default_value = "binary")]
     pub encoding: EncodingArg,
+    /// Also write each point's surface normal (PCL's normal_x normal_y normal_z, turned towards
+    /// the cameras that saw it; NaN at edges and corners). replay estimates its own.
+    #[arg(long)]
+    pub normals: bool,
 }
 
 /// Point sums per voxel, with how many frames contributed.
@@ -80,9 +84,17 @@ pub struct VoxelFusion {
 #[derive(Default)]
 struct Cell {
     sum: [f64; 3],
+    /// Sum of the camera centres of the frames that saw the cell (to turn its normal).
+    views: [f64; 3],
     points: u32,
     frames: u32,
     last_frame: u32,
+}
+
+/// The fused map: points and, per point, the surface normal (NaN where there is none).
+pub struct FusedMap {
+    pub cloud: PointCloud,
+    pub normals: Vec<Point>,
 }
 
 impl VoxelFusion {
@@ -100,6 +112,7 @@ impl VoxelFusion {
         self.frame += 1;
         let t: nalgebra::Isometry3<f32> = nalgebra::convert(*t_map_cam);
         let inv = 1.0 / self.leaf;
+        let centre = t_map_cam.translation.vector;
         for p in cam_points {
             let q = t.transform_point(p);
             let key = (
@@ -115,6 +128,9 @@ impl VoxelFusion {
             if c.last_frame != self.frame {
                 c.last_frame = self.frame;
                 c.frames += 1;
+                for (v, x) in c.views.iter_mut().zip(centre.iter()) {
+                    *v += x;
+                }
             }
         }
         self.points_in += cam_points.len();
@@ -135,11 +151,13 @@ impl VoxelFusion {
     /// its neighbourhood ([`SURFACE_RADIUS`] voxels), the neighbours weighted by their point
     /// counts, which peak on the surface; where the neighbourhood is not planar (edges,
     /// corners, clutter) the centroid stays. The moved points are then binned again, one
-    /// averaged point per voxel, so the slab collapses into one layer.
-    pub fn surface(&self, min_frames: u32) -> PointCloud {
+    /// averaged point per voxel, so the slab collapses into one layer. The fitted plane's
+    /// normal, turned towards the mean camera centre of the frames that saw the voxel, is the
+    /// point's normal.
+    pub fn surface(&self, min_frames: u32) -> FusedMap {
         let kept = |c: &&Cell| c.frames >= min_frames;
         let r = SURFACE_RADIUS;
-        let mut moved: HashMap<(i32, i32, i32), (Vector3<f64>, u32)> = HashMap::new();
+        let mut moved: HashMap<(i32, i32, i32), Moved> = HashMap::new();
         for (&(x, y, z), cell) in self.cells.iter().filter(|(_, c)| kept(c)) {
             let mut w_sum = 0.0;
             let mut mean = Vector3::zeros();
@@ -168,11 +186,13 @@ impl VoxelFusion {
             order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
             let (thin, mid) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
             let p = Self::centroid(cell);
-            let p = if neighbours.len() >= 6 && thin < PLANAR_RATIO * mid {
+            let (p, normal) = if neighbours.len() >= 6 && thin < PLANAR_RATIO * mid {
                 let n = eig.eigenvectors.column(order[0]).into_owned();
-                p - n * n.dot(&(p - mean))
+                let view = Vector3::from(cell.views) / cell.frames as f64;
+                let n = if n.dot(&(view - p)) < 0.0 { -n } else { n };
+                (p - n * n.dot(&(p - mean)), Some(n))
             } else {
-                p
+                (p, None)
             };
             let inv = 1.0 / self.leaf as f64;
             let key = (
@@ -180,22 +200,40 @@ impl VoxelFusion {
                 (p.y * inv).floor() as i32,
                 (p.z * inv).floor() as i32,
             );
-            let e = moved.entry(key).or_insert((Vector3::zeros(), 0));
-            e.0 += p;
-            e.1 += 1;
+            let e = moved.entry(key).or_default();
+            e.sum += p;
+            e.points += 1;
+            if let Some(n) = normal {
+                e.normal += n;
+            }
         }
         let mut keys: Vec<&(i32, i32, i32)> = moved.keys().collect();
         keys.sort();
-        let points = keys
+        let f32_point = |v: Vector3<f64>| Point::new(v.x as f32, v.y as f32, v.z as f32);
+        let (points, normals) = keys
             .into_iter()
             .map(|k| {
-                let (sum, n) = moved[k];
-                let p = sum / n as f64;
-                Point::new(p.x as f32, p.y as f32, p.z as f32)
+                let m = &moved[k];
+                let normal = m
+                    .normal
+                    .try_normalize(1e-9)
+                    .map_or(Point::new(f32::NAN, f32::NAN, f32::NAN), f32_point);
+                (f32_point(m.sum / m.points as f64), normal)
             })
-            .collect();
-        PointCloud::from_points(points)
+            .unzip();
+        FusedMap {
+            cloud: PointCloud::from_points(points),
+            normals,
+        }
     }
+}
+
+/// Points binned again after the surface step.
+#[derive(Default)]
+struct Moved {
+    sum: Vector3<f64>,
+    points: u32,
+    normal: Vector3<f64>,
 }
 
 /// Voxels on each side of a voxel in its surface fit (2: a 5-voxel cube, 10 cm at 2 cm).
@@ -336,7 +374,8 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         );
         (source, used, skipped)
     };
-    let map = fusion.surface(args.min_frames);
+    let fused = fusion.surface(args.min_frames);
+    let map = &fused.cloud;
     if map.is_empty() {
         bail!(
             "no voxel of {} m was seen by {} frames: lower --min-frames or check the poses",
@@ -344,7 +383,7 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
             args.min_frames
         );
     }
-    write_map(&args.output, &map, &fusion, args, &source)?;
+    write_map(&args.output, &fused, &fusion, args, &source)?;
     println!(
         "fused {frames_used} frames ({skipped} outside the trajectory skipped), {} points into \
          {} voxels of {} m seen by >= {} frames",
@@ -363,7 +402,7 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
 
 fn write_map(
     path: &Path,
-    map: &PointCloud,
+    fused: &FusedMap,
     fusion: &VoxelFusion,
     args: &BuildArgs,
     source: &str,
@@ -372,9 +411,14 @@ fn write_map(
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
     let encoding = Encoding::from(args.encoding);
-    PcdWriter::new()
-        .write(path, map, encoding)
-        .context("cannot write the map")?;
+    let map = &fused.cloud;
+    let mut writer = PcdWriter::new();
+    if args.normals {
+        writer.write_with_normals(path, map, &fused.normals, encoding)
+    } else {
+        writer.write(path, map, encoding)
+    }
+    .context("cannot write the map")?;
     let map_bytes = std::fs::metadata(path)
         .with_context(|| format!("cannot stat {}", path.display()))?
         .len();
@@ -445,7 +489,13 @@ mod tests {
             f.add_frame(&floor(k + 1), &t_map_cam);
         }
         assert_eq!(f.points_in(), 5 * 3600);
-        let map = f.surface(2);
+        let FusedMap {
+            cloud: map,
+            normals,
+        } = f.surface(2);
+        // The floor's normals point towards the camera, at MAP z = -1.
+        let up = normals.iter().filter(|n| (n.z + 1.0).abs() < 0.01).count();
+        assert!(up > map.len() * 9 / 10, "{up} of {}", map.len());
         let mut z: Vec<f32> = map.points.iter().map(|p| p.z.abs()).collect();
         z.sort_by(f32::total_cmp);
         // The raw points spread +-2 cm; the map's median is a fraction of a millimetre.
@@ -460,9 +510,11 @@ mod tests {
         let at = |x: f32| vec![Point::new(x, 0.05, 0.05)];
         f.add_frame(&[at(0.05), at(0.05)].concat(), &Pose::identity());
         f.add_frame(&[at(0.05), at(0.55)].concat(), &Pose::identity());
-        assert_eq!(f.surface(2).len(), 1);
-        assert_eq!(f.surface(1).len(), 2);
-        assert_eq!(f.surface(3).len(), 0);
+        assert_eq!(f.surface(2).cloud.len(), 1);
+        assert_eq!(f.surface(1).cloud.len(), 2);
+        assert_eq!(f.surface(3).cloud.len(), 0);
+        // A lone voxel has no surface around it: no normal.
+        assert!(f.surface(2).normals[0].x.is_nan());
     }
 
     #[test]
