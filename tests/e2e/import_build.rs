@@ -456,6 +456,19 @@ fn map_build_and_import_errors_name_what_is_wrong() {
     let e = stderr_failed(&maploc(&[
         "map",
         "build",
+        "m.pcd",
+        "--sequence",
+        path(tmp.path()),
+        "--first",
+        "3",
+    ]));
+    assert!(
+        e.contains("--first") && e.contains("cannot be used with"),
+        "{e}"
+    );
+    let e = stderr_failed(&maploc(&[
+        "map",
+        "build",
         path(&tmp.path().join("m.pcd")),
         "--dataset",
         &redwood(),

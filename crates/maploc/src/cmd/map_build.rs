@@ -44,8 +44,9 @@ pub struct BuildArgs {
     pub dataset: Option<PathBuf>,
     #[command(flatten)]
     pub frames: DatasetArgs,
-    /// A sequence folder (sequence_<n>/) whose frames are fused.
-    #[arg(long)]
+    /// A sequence folder (sequence_<n>/) whose frames are fused (all of them, in MAP as the
+    /// trajectory has it: the dataset options do not apply).
+    #[arg(long, conflicts_with_all = ["layout", "first", "last", "step", "gravity"])]
     pub sequence: Option<PathBuf>,
     /// TUM trajectory of the sequence's poses, seconds on the sequence clock (default: its
     /// groundtruth.txt), interpolated at each frame; frames outside it are skipped.
