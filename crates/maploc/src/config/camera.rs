@@ -6,8 +6,9 @@ use maploc_cloud::projection::DepthRange;
 use maploc_geom::{Extrinsic, Intrinsics, Pose, Rig};
 use serde::{Deserialize, Serialize};
 
+/// A partial `[camera]` section takes the Xtion's defaults for the keys it leaves out.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
     /// Focal length along x, pixels.
     pub fx: f64,

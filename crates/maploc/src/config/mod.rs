@@ -213,9 +213,7 @@ mod tests {
     #[test]
     fn the_rig_comes_from_camera_only() {
         let c = Config::from_toml_str(
-            "[camera]\nfx = 570.3\nfy = 570.3\ncx = 319.5\ncy = 239.5\nwidth = 640\nheight = 480\n\
-             depth_scale_m = 0.001\ntime_offset = -0.02\n\
-             [camera.t_imu_cam]\ntranslation_m = [0.1, 0.0, 0.0]\n",
+            "[camera]\ntime_offset = -0.02\n[camera.t_imu_cam]\ntranslation_m = [0.1, 0.0, 0.0]\n",
             "c.toml",
         )
         .unwrap();
