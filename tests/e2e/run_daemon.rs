@@ -433,7 +433,7 @@ fn bad_arguments_are_one_clear_line() {
         ),
         (
             &["run", "--source", "devices"][..],
-            "not wired into `run` yet",
+            "built without the device features",
         ),
     ] {
         let o = maploc(args);

@@ -125,6 +125,8 @@ pub struct EngineParams {
 
 /// The localizer with the real engines.
 pub type RealLocalizer = crate::Localizer<FilterChain, IcpRegistrar>;
+/// Its cloud half, as the daemon's cloud thread runs it.
+pub type RealCloudSide = crate::cloud_side::CloudSide<FilterChain, IcpRegistrar>;
 
 /// Builds the localizer for a (prepared) map and a sequence's origin and rest recording; the
 /// mode picks the thesis engines or the configured ones. Errors name what is wrong.

@@ -244,6 +244,13 @@ fn map_transport(name: &str, e: TransportError) -> SourceError {
 }
 
 impl<T: HidTransport> PhidgetImu<T> {
+    /// Whether later opens (re-plugs) zero the gyro in firmware. A daemon turns it off after
+    /// the first open: the rig may be flying at a re-plug, and zeroing a moving gyro would
+    /// write its rate into the bias (and its still wait would lose 2 s of samples).
+    pub fn set_zero_gyro(&mut self, on: bool) {
+        self.cfg.zero_gyro = on;
+    }
+
     /// Validates `cfg`, opens the device and sends the configuration.
     pub fn open(transport: T, cfg: PhidgetConfig) -> Result<Self, SourceError> {
         let mut imu = PhidgetImu::closed(transport, cfg)?;

@@ -260,6 +260,33 @@ fn host_side_decimation_averages_to_the_data_interval() {
 }
 
 #[test]
+fn a_replug_after_set_zero_gyro_false_sends_no_gyro_zeroing() {
+    let first = PhidgetConfig {
+        gyro_zero_wait_ms: 0,
+        ..PhidgetConfig::default()
+    };
+    let mut tr = Trace::default();
+    handshake(&mut tr, 0, 0x0402, 40, &first);
+    for k in 1..=5i64 {
+        let b = encode_int16((k * 4) as u16, &[raw(-1.0, 0.0, None)], 40);
+        tr.push(MonoTime(k * 4 * MS), TraceEvent::In(b));
+    }
+    tr.push(MonoTime(50 * MS), TraceEvent::Detach);
+    // The re-plug's handshake has the precision command only: a zeroing write would not match.
+    handshake(&mut tr, 500 * MS, 0x0402, 40, &no_zero());
+    for k in 1..=5i64 {
+        let b = encode_int16((k * 4) as u16, &[raw(-1.0, 0.0, None)], 40);
+        tr.push(MonoTime(500 * MS + k * 4 * MS), TraceEvent::In(b));
+    }
+    let mut imu = PhidgetImu::open(TraceTransport::new(tr), first).unwrap();
+    imu.set_zero_gyro(false);
+    let mut src = Reconnecting::new(imu, Backoff::default(), RecordingSleeper::default(), 5);
+    let (s, errs) = drain(&mut src);
+    assert_eq!(s.len(), 10, "both stretches delivered: {errs:?}");
+    assert_eq!(src.inner().stats().reconnects, 1);
+}
+
+#[test]
 fn replug_mid_stream_resends_the_config_and_counts_the_gap() {
     let cfg = PhidgetConfig {
         gyro_zero_wait_ms: 0,

@@ -10,6 +10,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 
 use maploc_devices::clock::host_now;
+use maploc_devices::{DepthSource, ImuSource};
 use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_geom::{PointCloud, Sequence};
 use maploc_link::{Address, OutputFrames, UdpLink};
@@ -49,6 +50,10 @@ pub struct RunArgs {
     /// Stop after this many seconds (default: at SIGINT / SIGTERM or the recording's end).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// `devices` source: seconds of IMU at rest before the start, for gravity and the gyro
+    /// bias (keep the rig still; 0 with `[localizer.eskf] gravity_map` set).
+    #[arg(long, default_value_t = 2.0)]
+    pub rest: f64,
     /// `sim` source: the flight.
     #[arg(long, value_enum, default_value = "figure8")]
     pub sim_trajectory: TrajectoryArg,
@@ -157,13 +162,6 @@ fn recording(args: &RunArgs, cfg: &Config) -> anyhow::Result<Recording> {
             name: "simulator".to_owned(),
         });
     }
-    if args.source == "devices" {
-        bail!(
-            "--source devices: the live device sources are not wired into `run` yet (the Xtion \
-             and PhidgetSpatial drivers are in `maploc devices`); run on a recording with \
-             --source sequence:DIR[:N] or on the simulator with --source sim"
-        );
-    }
     bail!(
         "--source {}: expected sequence:DIR[:N], sim or devices",
         args.source
@@ -187,6 +185,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .map_err(anyhow::Error::msg)?;
     let params = localizer_params(&cfg, None);
     params.validate().context("invalid localizer settings")?;
+    if args.source == "devices" {
+        return devices::run(&args, &cfg, &params, started);
+    }
 
     let mut rec = recording(&args, &cfg)?;
     if let Some(p) = &args.origin {
@@ -196,42 +197,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if rec.seq.imu.len() < 2 {
         bail!("{}: fewer than two IMU samples", rec.name);
     }
-    let engines = EngineParams {
-        frame: cfg.frame.chain.clone(),
-        ..EngineParams::default()
-    };
-    let t_index = Instant::now();
-    let localizer = build_localizer(&params, &engines, &rec.map, &rec.seq)?;
-    eprintln!(
-        "run: map of {} points indexed in {:.2} s",
-        rec.map.len(),
-        t_index.elapsed().as_secs_f64()
-    );
-    let (imu_side, cloud_side) = localizer.into_halves();
-    let gravity = imu_side.gravity_map();
-    let north = cfg.mavlink.north_map.map(nalgebra::Vector3::from);
-    let t_body_imu = cfg
-        .mavlink
-        .t_body_imu
-        .pose()
-        .expect("validated with the configuration");
-    let frames = OutputFrames::new(&gravity, north.as_ref(), &t_body_imu)?;
-    let q = frames.q_map_local();
-    println!(
-        "run: pose out in {:?}: q_map_local = ({:.9}, {:.9}, {:.9}, {:.9}) (w, x, y, z), MAP {:.2} deg from level",
-        frames.parent,
-        q.w,
-        q.i,
-        q.j,
-        q.k,
-        frames.map_tilt_deg()
-    );
-
     let imu = &rec.seq.imu;
     let span = (imu[imu.len() - 1].sample.t.0 - imu[0].sample.t.0) as f64 * 1e-9;
     let imu_rate_hz = (imu.len() - 1) as f64 / span;
     let depth = depth_frames_of(&rec.seq).map_err(|e| anyhow::anyhow!("{}: {e}", rec.name))?;
     let frame_size = depth.first().map_or((640, 480), |f| (f.width, f.height));
+    let daemon = Daemon::start(
+        &args,
+        &cfg,
+        &params,
+        &rec.seq,
+        &rec.map,
+        imu_rate_hz,
+        frame_size,
+    )?;
     let t0 = imu[0]
         .sample
         .t
@@ -243,59 +222,231 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     );
     let imu_source = PacedImu::new(&rec.name, imu.iter().map(|r| r.sample).collect(), pacer);
     let depth_source = PacedDepth::new(&rec.name, depth, pacer);
-    let link = UdpLink::open(
-        cfg.mavlink.bind,
-        cfg.mavlink.target,
-        Address {
-            system_id: cfg.mavlink.system_id,
-            component_id: cfg.mavlink.component_id,
-        },
-        cfg.mavlink.latch_system_id,
-    )
-    .with_context(|| format!("opening the MAVLink socket on {}", cfg.mavlink.bind))?;
-    println!(
-        "run: MAVLink 2 to {} from {}",
-        cfg.mavlink.target,
-        link.local_addr()?
-    );
+    daemon.serve(&args, &cfg, imu_source, depth_source, started)
+}
 
-    maploc_rt::daemon::stop_on_panic(&STOP);
-    ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
-        .context("installing the SIGINT / SIGTERM handler")?;
-    let daemon_params = DaemonParams {
-        run: cfg.run,
-        link: cfg.mavlink.clone(),
-        depth_range: cfg.camera.depth_range,
-        imu_rate_hz,
-        gyro_variance: params.eskf.gyro_noise_density.powi(2) * imu_rate_hz,
-        frame_size,
-    };
-    let counters = Counters::default();
-    let parts = Parts {
-        imu_source,
-        depth_source,
-        imu_side,
-        cloud_side,
-        madgwick: maploc_imu::Madgwick::new(maploc_imu::MadgwickParams::default()),
-        link,
-        frames,
-    };
-    let deadline = args
-        .duration
-        .map(|d| Instant::now() + Duration::from_secs_f64(d.max(0.0)));
-    let (ended, placement) = std::thread::scope(|s| {
-        let watcher = s.spawn(|| watch(&counters, &cfg.run, args.status.as_deref(), deadline));
-        let out = maploc_rt::run(parts, &daemon_params, &STOP, &counters);
-        STOP.store(true, Ordering::SeqCst);
-        let _ = watcher.join();
-        out
-    });
-    for w in &placement.warnings {
-        tracing::warn!("{w}");
-        eprintln!("run: warning: {w}");
+/// Everything built before the sources start: the localizer halves, the output frames, the
+/// socket.
+struct Daemon {
+    imu_side: maploc_fusion::ImuSide,
+    cloud_side: maploc_fusion::real_engines::RealCloudSide,
+    frames: OutputFrames,
+    link: UdpLink,
+    params: DaemonParams,
+}
+
+impl Daemon {
+    /// Indexes the map, sets the localizer up from `seq` (origin, rest recording) and opens
+    /// the MAVLink socket; logs the output frame.
+    fn start(
+        args: &RunArgs,
+        cfg: &Config,
+        params: &maploc_fusion::LocalizerParams,
+        seq: &Sequence,
+        map: &PointCloud,
+        imu_rate_hz: f64,
+        frame_size: (u32, u32),
+    ) -> anyhow::Result<Daemon> {
+        let _ = args;
+        let engines = EngineParams {
+            frame: cfg.frame.chain.clone(),
+            ..EngineParams::default()
+        };
+        let t_index = Instant::now();
+        let localizer = build_localizer(params, &engines, map, seq)?;
+        eprintln!(
+            "run: map of {} points indexed in {:.2} s",
+            map.len(),
+            t_index.elapsed().as_secs_f64()
+        );
+        let (imu_side, cloud_side) = localizer.into_halves();
+        let gravity = imu_side.gravity_map();
+        let north = cfg.mavlink.north_map.map(nalgebra::Vector3::from);
+        let t_body_imu = cfg
+            .mavlink
+            .t_body_imu
+            .pose()
+            .expect("validated with the configuration");
+        let frames = OutputFrames::new(&gravity, north.as_ref(), &t_body_imu)?;
+        let q = frames.q_map_local();
+        println!(
+            "run: pose out in {:?}: q_map_local = ({:.9}, {:.9}, {:.9}, {:.9}) (w, x, y, z), MAP {:.2} deg from level",
+            frames.parent,
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+            frames.map_tilt_deg()
+        );
+        let link = UdpLink::open(
+            cfg.mavlink.bind,
+            cfg.mavlink.target,
+            Address {
+                system_id: cfg.mavlink.system_id,
+                component_id: cfg.mavlink.component_id,
+            },
+            cfg.mavlink.latch_system_id,
+        )
+        .with_context(|| format!("opening the MAVLink socket on {}", cfg.mavlink.bind))?;
+        println!(
+            "run: MAVLink 2 to {} from {}",
+            cfg.mavlink.target,
+            link.local_addr()?
+        );
+        Ok(Daemon {
+            imu_side,
+            cloud_side,
+            frames,
+            link,
+            params: DaemonParams {
+                run: cfg.run,
+                link: cfg.mavlink.clone(),
+                depth_range: cfg.camera.depth_range,
+                imu_rate_hz,
+                gyro_variance: params.eskf.gyro_noise_density.powi(2) * imu_rate_hz,
+                frame_size,
+            },
+        })
     }
-    print_summary(&counters, &placement, &ended, started.elapsed());
-    Ok(())
+
+    /// Runs the threads on these sources until SIGINT / SIGTERM, `--duration` or the end of
+    /// the IMU stream, then prints the summary.
+    fn serve<I: ImuSource, D: DepthSource>(
+        self,
+        args: &RunArgs,
+        cfg: &Config,
+        imu_source: I,
+        depth_source: D,
+        started: Instant,
+    ) -> anyhow::Result<()> {
+        maploc_rt::daemon::stop_on_panic(&STOP);
+        ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
+            .context("installing the SIGINT / SIGTERM handler")?;
+        let counters = Counters::default();
+        let parts = Parts {
+            imu_source,
+            depth_source,
+            imu_side: self.imu_side,
+            cloud_side: self.cloud_side,
+            madgwick: maploc_imu::Madgwick::new(maploc_imu::MadgwickParams::default()),
+            link: self.link,
+            frames: self.frames,
+        };
+        let deadline = args
+            .duration
+            .map(|d| Instant::now() + Duration::from_secs_f64(d.max(0.0)));
+        let daemon_params = self.params;
+        let (ended, placement) = std::thread::scope(|s| {
+            let watcher = s.spawn(|| watch(&counters, &cfg.run, args.status.as_deref(), deadline));
+            let out = maploc_rt::run(parts, &daemon_params, &STOP, &counters);
+            STOP.store(true, Ordering::SeqCst);
+            let _ = watcher.join();
+            out
+        });
+        for w in &placement.warnings {
+            tracing::warn!("{w}");
+            eprintln!("run: warning: {w}");
+        }
+        print_summary(&counters, &placement, &ended, started.elapsed());
+        Ok(())
+    }
+}
+
+/// `--source devices`: the Xtion and the PhidgetSpatial, re-opened when they come back.
+mod devices {
+    use super::*;
+
+    #[cfg(not(all(feature = "openni2", feature = "hid")))]
+    pub fn run(
+        _args: &RunArgs,
+        _cfg: &Config,
+        _params: &maploc_fusion::LocalizerParams,
+        _started: Instant,
+    ) -> anyhow::Result<()> {
+        bail!(
+            "--source devices: this maploc was built without the device features; build it \
+             with `cargo build --release -p maploc --features openni2,hid` (Debian packages: \
+             libopenni2-dev libclang-dev pkg-config libudev-dev libusb-1.0-0-dev), or run on \
+             a recording (--source sequence:DIR[:N]) or the simulator (--source sim)"
+        )
+    }
+
+    #[cfg(all(feature = "openni2", feature = "hid"))]
+    pub fn run(
+        args: &RunArgs,
+        cfg: &Config,
+        params: &maploc_fusion::LocalizerParams,
+        started: Instant,
+    ) -> anyhow::Result<()> {
+        use maploc_devices::hid::HidrawTransport;
+        use maploc_devices::phidget::PhidgetImu;
+        use maploc_devices::reconnect::{Backoff, Reconnecting, ThreadSleeper};
+        use maploc_devices::xtion::XtionSource;
+
+        let map_path = args
+            .map
+            .as_deref()
+            .context("--source devices needs --map DIR|FILE (the prior map)")?;
+        let origin_path = args
+            .origin
+            .as_deref()
+            .context("--source devices needs --origin FILE (the start pose t_map_imu)")?;
+        let map = load_map(map_path, cfg)?;
+        let origin = maploc_formats::sequence::read_origin(origin_path)
+            .with_context(|| format!("reading the origin {}", origin_path.display()))?;
+        let mut imu = PhidgetImu::open(
+            HidrawTransport::new(cfg.devices.phidget.serial.clone()),
+            cfg.devices.phidget.clone(),
+        )
+        .context("opening the PhidgetSpatial (`maploc devices` says what is plugged in)")?;
+        let depth = XtionSource::open(cfg.devices.xtion.clone())
+            .context("opening the Xtion (`maploc devices` says what is plugged in)")?;
+        // The rest recording: gravity in MAP and the gyro bias come from it.
+        let mut rest = Vec::new();
+        let mut madgwick = maploc_imu::Madgwick::new(maploc_imu::MadgwickParams::default());
+        let until = Instant::now() + Duration::from_secs_f64(args.rest.max(0.0));
+        eprintln!("run: {} s of IMU at rest: keep the rig still", args.rest);
+        while Instant::now() < until {
+            match imu.next_sample(Duration::from_millis(100)) {
+                Ok(s) => rest.push(maploc_geom::ImuRecord {
+                    orientation: madgwick.update(&s),
+                    sample: s,
+                }),
+                Err(e) if e.is_link_loss() => continue,
+                Err(e) => return Err(e).context("reading the rest recording"),
+            }
+        }
+        let seq = Sequence {
+            origin,
+            calibration: rest,
+            ..Sequence::default()
+        };
+        // Re-opened without the firmware gyro zeroing: the rig may be flying by then.
+        let backoff = Backoff {
+            initial: Duration::from_millis(100),
+            max: Duration::from_millis(500),
+            factor: 2.0,
+        };
+        imu.set_zero_gyro(false);
+        let imu_rate_hz = 1000.0 / f64::from(cfg.devices.phidget.data_interval_ms);
+        let mode = &cfg.devices.xtion.mode;
+        let daemon = Daemon::start(
+            args,
+            cfg,
+            params,
+            &seq,
+            &map,
+            imu_rate_hz,
+            (mode.width, mode.height),
+        )?;
+        daemon.serve(
+            args,
+            cfg,
+            Reconnecting::new(imu, backoff, ThreadSleeper, 25),
+            Reconnecting::new(depth, backoff, ThreadSleeper, 10),
+            started,
+        )
+    }
 }
 
 /// The status line every `status_interval_s`, the status file every second, the deadline.
