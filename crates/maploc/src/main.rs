@@ -55,6 +55,8 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // The host monotonic clock counts from its first reading: make that the process start.
+    maploc_devices::clock::host_now();
     let cli = Cli::parse();
     // The daemon's stdout is the journal: it must not die with a reader that went away.
     if !matches!(cli.command, Command::Run(_)) {

@@ -37,6 +37,7 @@ use maploc_link::{
 };
 
 use crate::affinity::{self, RunParams};
+use crate::latency::Histogram;
 use crate::slot::LatestSlot;
 
 /// How long any loop waits on one thing before it looks at the stop flag again.
@@ -63,7 +64,7 @@ pub struct DaemonParams {
 
 /// Counters every thread updates and the status line reads (relaxed atomics: figures, not
 /// synchronisation).
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Counters {
     pub imu_samples: AtomicU64,
     pub imu_timeouts: AtomicU64,
@@ -83,6 +84,38 @@ pub struct Counters {
     pub last_fix_ns: AtomicI64,
     /// [`LinkState`] as a number (see [`state_code`]).
     pub state: AtomicU8,
+    /// Host time of the first ODOMETRY sent, ns (-1: none yet).
+    pub first_odometry_ns: AtomicI64,
+    /// An IMU sample's host time to its ODOMETRY datagram's send().
+    pub imu_to_odometry: Histogram,
+    /// A frame's capture time to its correction applied on the IMU thread.
+    pub capture_to_correction: Histogram,
+}
+
+impl Default for Counters {
+    fn default() -> Self {
+        let zero = || AtomicU64::new(0);
+        Counters {
+            imu_samples: zero(),
+            imu_timeouts: zero(),
+            frames_read: zero(),
+            frames_dropped: zero(),
+            frames_processed: zero(),
+            fixes_accepted: zero(),
+            fixes_rejected: zero(),
+            reacquisitions: zero(),
+            estimates_to_link_dropped: zero(),
+            odometry_sent: zero(),
+            heartbeats_sent: zero(),
+            datagrams_in: zero(),
+            malformed_in: zero(),
+            last_fix_ns: AtomicI64::new(-1),
+            state: AtomicU8::new(0),
+            first_odometry_ns: AtomicI64::new(-1),
+            imu_to_odometry: Histogram::default(),
+            capture_to_correction: Histogram::default(),
+        }
+    }
 }
 
 fn state_code(s: LinkState) -> u8 {
@@ -165,7 +198,6 @@ where
         link,
         frames,
     } = parts;
-    counters.last_fix_ns.store(-1, Ordering::Relaxed);
     let (imu_core, cloud_core) = affinity::placement(&params.run, affinity::available_cores());
     let mut placement = Placement::default();
     if imu_core.is_none() {
@@ -332,6 +364,8 @@ fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &Counters) ->
     while !stop.load(Ordering::Relaxed) {
         while let Ok(correction) = l.corrections.try_recv() {
             let outcome = l.side.apply_correction(&correction);
+            c.capture_to_correction
+                .record(host_now().0 - correction.t_capture.0);
             match outcome.verdict {
                 Verdict::Rejected(_) => {
                     c.fixes_rejected.fetch_add(1, Ordering::Relaxed);
@@ -513,7 +547,11 @@ fn link_loop(
                 };
                 if let Some(o) = odometry(&e, frames, while_lost) {
                     link.send(&messages::odometry(&o));
-                    c.odometry_sent.fetch_add(1, Ordering::Relaxed);
+                    let sent = host_now().0;
+                    c.imu_to_odometry.record(sent - m.estimate.t.0);
+                    if c.odometry_sent.fetch_add(1, Ordering::Relaxed) == 0 {
+                        c.first_odometry_ns.store(sent, Ordering::Relaxed);
+                    }
                 }
             }
             Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}

@@ -7,6 +7,7 @@
 
 pub mod affinity;
 pub mod daemon;
+pub mod latency;
 pub mod paced;
 pub mod slot;
 

@@ -503,6 +503,12 @@ fn snapshot(c: &Counters) -> [u64; 5] {
     ]
 }
 
+/// Process start (the host clock's zero is its first reading, in main) to the first ODOMETRY.
+fn first_odometry_s(c: &Counters) -> Option<f64> {
+    let t = c.first_odometry_ns.load(Ordering::Relaxed);
+    (t >= 0).then(|| t as f64 * 1e-9)
+}
+
 fn fix_age(c: &Counters) -> String {
     match c.last_fix_ns.load(Ordering::Relaxed) {
         t if t < 0 => "none yet".to_owned(),
@@ -573,6 +579,20 @@ fn print_summary(c: &Counters, p: &maploc_rt::Placement, ended: &Ended, elapsed:
         g(&c.malformed_in),
         g(&c.estimates_to_link_dropped)
     );
+    let ms = |h: &maploc_rt::latency::Histogram, q| {
+        h.quantile_s(q)
+            .map_or("-".to_owned(), |s| format!("{:.2}", s * 1e3))
+    };
+    println!(
+        "  latency (ms, median / p99): IMU sample -> ODOMETRY sent {} / {}, frame capture -> correction applied {} / {}",
+        ms(&c.imu_to_odometry, 0.5),
+        ms(&c.imu_to_odometry, 0.99),
+        ms(&c.capture_to_correction, 0.5),
+        ms(&c.capture_to_correction, 0.99)
+    );
+    if let Some(first) = first_odometry_s(c) {
+        println!("  first ODOMETRY {first:.2} s after the process started");
+    }
     println!(
         "  threads: imu on cpus {} (SCHED_FIFO {}), cloud on cpus {}",
         p.imu_cpus_allowed.as_deref().unwrap_or("?"),
