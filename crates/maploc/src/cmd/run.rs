@@ -506,7 +506,7 @@ fn snapshot(c: &Counters) -> [u64; 5] {
 /// Process start (the host clock's zero is its first reading, in main) to the first ODOMETRY.
 fn first_odometry_s(c: &Counters) -> Option<f64> {
     let t = c.first_odometry_ns.load(Ordering::Relaxed);
-    (t >= 0).then(|| t as f64 * 1e-9)
+    (t >= 0).then_some(t as f64 * 1e-9)
 }
 
 fn fix_age(c: &Counters) -> String {
