@@ -142,6 +142,7 @@ pub fn state_name(code: u8) -> &'static str {
 pub struct Placement {
     pub imu_cpus_allowed: Option<String>,
     pub cloud_cpus_allowed: Option<String>,
+    pub link_cpus_allowed: Option<String>,
     pub imu_realtime: bool,
     pub warnings: Vec<String>,
 }
@@ -273,12 +274,22 @@ where
                 }
             })
             .expect("spawn the cloud thread");
-        std::thread::Builder::new()
+        let link_thread = std::thread::Builder::new()
             .name("maploc-link".into())
             .spawn_scoped(s, {
                 let lp = params.link.clone();
                 let gyro_variance = params.gyro_variance;
-                move || link_loop(link, &lp, &frames, gyro_variance, &link_rx, counters)
+                // On the IMU's core, one FIFO step below it: that core idles between samples
+                // (a step takes microseconds), so the link wakes at once and the IMU thread
+                // still preempts it. On the busy cloud core it waited for the scheduler (p99
+                // IMU -> ODOMETRY 3.9 ms instead of under 1 ms).
+                let fifo = params.run.imu_fifo_priority.saturating_sub(1).max(1);
+                let fifo = (params.run.imu_fifo_priority > 0).then_some(fifo);
+                move || {
+                    let place = pin(imu_core, fifo);
+                    link_loop(link, &lp, &frames, gyro_variance, &link_rx, counters);
+                    place
+                }
             })
             .expect("spawn the link thread");
 
@@ -292,6 +303,12 @@ where
         placement.warnings.extend(imu_place.warnings);
         placement.cloud_cpus_allowed = cloud_place.cpus_allowed;
         placement.warnings.extend(cloud_place.warnings);
+        // The link ends once the IMU thread has dropped its end of the estimates channel.
+        let link_place = link_thread
+            .join()
+            .unwrap_or_else(|p| std::panic::resume_unwind(p));
+        placement.link_cpus_allowed = link_place.cpus_allowed;
+        placement.warnings.extend(link_place.warnings);
         ended
     });
     (ended, placement)

@@ -594,9 +594,10 @@ fn print_summary(c: &Counters, p: &maploc_rt::Placement, ended: &Ended, elapsed:
         println!("  first ODOMETRY {first:.2} s after the process started");
     }
     println!(
-        "  threads: imu on cpus {} (SCHED_FIFO {}), cloud on cpus {}",
+        "  threads: imu on cpus {} (SCHED_FIFO {}), cloud on cpus {}, link on cpus {}",
         p.imu_cpus_allowed.as_deref().unwrap_or("?"),
         if p.imu_realtime { "yes" } else { "no" },
-        p.cloud_cpus_allowed.as_deref().unwrap_or("?")
+        p.cloud_cpus_allowed.as_deref().unwrap_or("?"),
+        p.link_cpus_allowed.as_deref().unwrap_or("?")
     );
 }
