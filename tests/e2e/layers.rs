@@ -14,7 +14,7 @@ const LAYERS: &[(&str, u32)] = &[
     ("maploc-cloud", 1),
     ("maploc-imu", 1),
     ("maploc-eval", 1),
-    ("maploc-formats", 1),
+    ("maploc-formats", 2),
     ("maploc-devices", 1),
     ("maploc-link", 1),
     ("maploc-rt", 4),

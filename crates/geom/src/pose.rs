@@ -98,6 +98,27 @@ pub struct StampedPose {
     pub pose: Pose,
 }
 
+/// The pose a fraction `s` (0..=1) of the way from `a` to `b`: position linearly, attitude by
+/// slerp.
+pub fn interpolate(a: &Pose, b: &Pose, s: f64) -> Pose {
+    let p = a.translation.vector.lerp(&b.translation.vector, s);
+    Isometry3::from_parts(Translation3::from(p), a.rotation.slerp(&b.rotation, s))
+}
+
+/// The pose of `trajectory` (sorted by time) at `t`, interpolated between the poses around it;
+/// `None` outside the trajectory (no extrapolation: a pose must follow `t` unless one falls on it).
+pub fn interpolate_at(trajectory: &[StampedPose], t: MonoTime) -> Option<Pose> {
+    let i = trajectory.partition_point(|p| p.t <= t);
+    let a = trajectory.get(i.checked_sub(1)?)?;
+    let b = trajectory.get(i).or((a.t == t).then_some(a))?;
+    let s = if b.t > a.t {
+        (t - a.t) as f64 / (b.t - a.t) as f64
+    } else {
+        0.0
+    };
+    Some(interpolate(&a.pose, &b.pose, s))
+}
+
 /// A pose with the covariance of its right-perturbation error (rotation then translation,
 /// `T * exp(delta)`, so expressed in the child's axes).
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -109,6 +130,37 @@ pub struct PoseWithCovariance {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn interpolation_is_linear_in_position_and_slerp_in_attitude() {
+        let a = Pose::from_parts(Translation3::new(0.0, 0.0, 0.0), UnitQuaternion::identity());
+        let b = Pose::from_parts(
+            Translation3::new(2.0, 0.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.0),
+        );
+        let m = interpolate(&a, &b, 0.25);
+        assert!((m.translation.vector.x - 0.5).abs() < 1e-15);
+        assert!((m.rotation.angle() - 0.25).abs() < 1e-12);
+        let traj = [
+            StampedPose {
+                t: MonoTime(0),
+                pose: a,
+            },
+            StampedPose {
+                t: MonoTime(100),
+                pose: b,
+            },
+        ];
+        let at = interpolate_at(&traj, MonoTime(25)).unwrap();
+        assert!((at.translation.vector - m.translation.vector).norm() < 1e-15);
+        assert_eq!(interpolate_at(&traj, MonoTime(100)), Some(b));
+        assert_eq!(
+            interpolate_at(&traj, MonoTime(101)),
+            None,
+            "no extrapolation"
+        );
+        assert_eq!(interpolate_at(&traj, MonoTime(-1)), None);
+    }
+
     use super::*;
     use proptest::prelude::*;
 

@@ -61,9 +61,7 @@ fn interpolate(poses: &[(f64, Pose)], t: f64) -> Pose {
     } else {
         0.0
     };
-    let p = a.translation.vector.lerp(&b.translation.vector, s);
-    let r = a.rotation.slerp(&b.rotation, s);
-    Pose::from_parts(Translation3::from(p), r)
+    maploc_geom::pose::interpolate(&a, &b, s)
 }
 
 impl PoseSpline {

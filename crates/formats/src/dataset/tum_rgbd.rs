@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use maploc_geom::{Intrinsics, MonoTime, Pose, StampedPose};
-use nalgebra::{Translation3, Vector3};
+use nalgebra::Vector3;
 
 use super::text::{lines, numbers};
 use super::{Dataset, DatasetError, DatasetFrame, Layout};
@@ -41,26 +41,12 @@ fn stamped<'a>(path: &Path, line: usize, text: &'a str) -> Result<(f64, &'a str)
 fn interpolate(gt: &[StampedPose], t: MonoTime) -> Option<Pose> {
     let i = gt.partition_point(|p| p.t <= t);
     let a = gt.get(i.checked_sub(1)?)?;
-    // No extrapolation: a pose must follow the stamp unless one falls on it.
-    let b = gt.get(i).or((a.t == t).then_some(a))?;
+    let b = gt.get(i).unwrap_or(a);
     let max_gap = MonoTime::from_secs_f64(MAX_GAP_S).nanos();
     if t - a.t > max_gap || b.t - t > max_gap {
         return None;
     }
-    let s = if b.t > a.t {
-        (t - a.t) as f64 / (b.t - a.t) as f64
-    } else {
-        0.0
-    };
-    let p = a
-        .pose
-        .translation
-        .vector
-        .lerp(&b.pose.translation.vector, s);
-    Some(Pose::from_parts(
-        Translation3::from(p),
-        a.pose.rotation.slerp(&b.pose.rotation, s),
-    ))
+    maploc_geom::pose::interpolate_at(gt, t)
 }
 
 pub(super) fn open(dir: &Path) -> Result<Dataset, DatasetError> {

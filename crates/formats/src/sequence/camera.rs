@@ -15,15 +15,13 @@
 //! ```
 //!
 //! A pixel `(u, v)` with raw value `r` inside the range becomes `z = r * depth_unit_m`,
-//! `x = (u - cx) z / fx`, `y = (v - cy) z / fy`, computed exactly as
-//! `maploc_cloud::project_depth` computes it (same f32 operations), so a PNG frame reads back
-//! bit for bit as the frame a recorder would have projected and written as PCD.
+//! `x = (u - cx) z / fx`, `y = (v - cy) z / fy`: `maploc_cloud::project_depth` itself, so a PNG
+//! frame reads back bit for bit as the frame a recorder would have projected and written as PCD.
 
 use std::path::Path;
 
-use maploc_geom::cloud::NAN_POINT;
-use maploc_geom::{Intrinsics, Point, PointCloud};
-use nalgebra::Isometry3;
+use maploc_cloud::projection::{project_depth, DepthRange};
+use maploc_geom::{DepthFrame, Intrinsics, MonoTime, PointCloud};
 
 use super::error::{LineError, SequenceError};
 use super::read::read_lines;
@@ -193,48 +191,29 @@ impl DepthCamera {
         write_synced(path, &text)
     }
 
-    /// The raw values `lo..=hi` inside the depth range, never 0; `lo > hi` when none is
-    /// (`maploc_cloud::DepthRange::raw_bounds`, the same arithmetic).
-    fn raw_bounds(&self) -> (u16, u16) {
-        let scale = self.depth_unit_m as f64;
-        const REL: f64 = 1e-6;
-        let lo = (self.depth_min_m as f64 / scale * (1.0 - REL))
-            .ceil()
-            .max(1.0);
-        let hi = (self.depth_max_m as f64 / scale * (1.0 + REL)).floor();
-        if lo > u16::MAX as f64 || hi < lo {
-            return (1, 0);
+    /// The valid depth as the projection takes it.
+    pub fn depth_range(&self) -> DepthRange {
+        DepthRange {
+            min_m: self.depth_min_m,
+            max_m: self.depth_max_m,
         }
-        (lo as u16, hi.min(u16::MAX as f64) as u16)
     }
 
-    /// Projects `image` into `out`, an organized CAM cloud (NaN where there is no valid depth).
-    /// The caller has checked that the image has the camera's size.
-    pub fn project_into(&self, image: &DepthImage, out: &mut PointCloud) {
-        let w = image.width as usize;
-        out.points.clear();
-        out.viewpoint = Isometry3::identity();
-        let k = &self.intrinsics;
-        let inv_fx = (1.0 / k.fx) as f32;
-        let inv_fy = (1.0 / k.fy) as f32;
-        let (cx, cy) = (k.cx as f32, k.cy as f32);
-        let scale = self.depth_unit_m;
-        let (lo, hi) = self.raw_bounds();
-        out.points.reserve(image.data.len());
-        for (v, row) in image.data.chunks_exact(w.max(1)).enumerate() {
-            let fy_row = (v as f32 - cy) * inv_fy;
-            out.points.extend(row.iter().enumerate().map(|(u, &raw)| {
-                if raw >= lo && raw <= hi {
-                    let z = raw as f32 * scale;
-                    let fx_col = (u as f32 - cx) * inv_fx;
-                    Point::new(fx_col * z, fy_row * z, z)
-                } else {
-                    NAN_POINT
-                }
-            }));
-        }
-        out.width = image.width;
-        out.height = image.height;
+    /// Projects `image` into `out`, an organized CAM cloud (NaN where there is no valid depth),
+    /// with `maploc_cloud`'s projection of a depth frame. The caller has checked that the image
+    /// has the camera's size.
+    pub fn project_into(&self, image: &mut DepthImage, out: &mut PointCloud) {
+        // The frame borrows the image's pixels for the call (no copy) and gives them back.
+        let frame = DepthFrame {
+            t: MonoTime::ZERO,
+            width: image.width,
+            height: image.height,
+            data: std::mem::take(&mut image.data),
+            scale_m: self.depth_unit_m,
+            intrinsics: self.intrinsics,
+        };
+        project_depth(&frame, &self.depth_range(), out);
+        image.data = frame.data;
     }
 }
 
@@ -267,7 +246,7 @@ mod tests {
                 }
             )
         );
-        assert_eq!(c.raw_bounds(), (1, u16::MAX));
+        assert_eq!(c.depth_range().raw_bounds(c.depth_unit_m), (1, u16::MAX));
     }
 
     #[test]
@@ -290,7 +269,7 @@ mod tests {
         c.write(&path).unwrap();
         assert_eq!(DepthCamera::read(&path).unwrap(), c);
         // The range in raw TUM units, ends included.
-        assert_eq!(c.raw_bounds(), (4000, 17500));
+        assert_eq!(c.depth_range().raw_bounds(c.depth_unit_m), (4000, 17500));
     }
 
     #[test]

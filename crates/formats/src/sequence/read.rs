@@ -166,7 +166,7 @@ impl SequenceIndex {
                         camera_h: camera.height,
                     });
                 }
-                camera.project_into(&self.depth, cloud);
+                camera.project_into(&mut self.depth, cloud);
             }
             (CloudFormat::Png, None) => {
                 return Err(SequenceError::MissingCamera {

@@ -18,8 +18,8 @@ use maploc_formats::depth_png::DepthImage;
 use maploc_formats::pcd::{Encoding, PcdWriter};
 use maploc_formats::sequence::{DepthCamera, SequenceIndex};
 use maploc_formats::tum::read_tum;
-use maploc_geom::{MonoTime, Point, PointCloud, Pose, StampedPose};
-use nalgebra::{Matrix3, SymmetricEigen, Translation3, Vector3};
+use maploc_geom::{MonoTime, Point, PointCloud, Pose};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use super::dataset::{open_level, DatasetArgs};
 use super::map::EncodingArg;
@@ -256,27 +256,6 @@ fn frame_points(edge: &mut Option<EdgeFilter>, cloud: &PointCloud, out: &mut Poi
     }
 }
 
-/// The pose at `t` between the trajectory's bracketing poses; `None` outside it.
-fn interpolate(traj: &[StampedPose], t: MonoTime) -> Option<Pose> {
-    let i = traj.partition_point(|p| p.t <= t);
-    let a = traj.get(i.checked_sub(1)?)?;
-    let b = traj.get(i).or((a.t == t).then_some(a))?;
-    let s = if b.t > a.t {
-        (t - a.t) as f64 / (b.t - a.t) as f64
-    } else {
-        0.0
-    };
-    let p = a
-        .pose
-        .translation
-        .vector
-        .lerp(&b.pose.translation.vector, s);
-    Some(Pose::from_parts(
-        Translation3::from(p),
-        a.pose.rotation.slerp(&b.pose.rotation, s),
-    ))
-}
-
 pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
     if !(args.voxel.is_finite() && args.voxel > 0.0) {
         bail!("--voxel {}: the voxel edge must be > 0 metres", args.voxel);
@@ -314,7 +293,7 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
                     cam.height
                 );
             }
-            cam.project_into(&image, &mut cloud);
+            cam.project_into(&mut image, &mut cloud);
             frame_points(&mut edge, &cloud, &mut kept);
             fusion.add_frame(&kept.points, &level.t_map_cam(i));
         }
@@ -347,7 +326,7 @@ pub fn run(args: &BuildArgs) -> anyhow::Result<()> {
         let (mut used, mut skipped) = (0, 0);
         for i in 0..index.frames.len() {
             let t = MonoTime(index.frames[i].t.nanos() + offset_ns);
-            let Some(pose) = interpolate(&traj, t) else {
+            let Some(pose) = maploc_geom::pose::interpolate_at(&traj, t) else {
                 skipped += 1;
                 continue;
             };
@@ -453,6 +432,8 @@ fn write_map(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use maploc_geom::StampedPose;
+    use nalgebra::Translation3;
 
     /// A noisy floor patch (z = 0) seen from above: 1 cm noise along z.
     fn floor(seed: u32) -> Vec<Point> {
@@ -527,10 +508,10 @@ mod tests {
                 pose: Pose::from_parts(Translation3::new(x, 0.0, 0.0), Default::default()),
             })
             .collect();
-        let p = interpolate(&traj, MonoTime::from_secs_f64(0.25)).unwrap();
+        let p = maploc_geom::pose::interpolate_at(&traj, MonoTime::from_secs_f64(0.25)).unwrap();
         assert!((p.translation.x - 0.25).abs() < 1e-12);
-        assert!(interpolate(&traj, MonoTime::from_secs_f64(1.0)).is_some());
-        assert!(interpolate(&traj, MonoTime::from_secs_f64(1.5)).is_none());
-        assert!(interpolate(&traj, MonoTime::from_secs_f64(-0.1)).is_none());
+        assert!(maploc_geom::pose::interpolate_at(&traj, MonoTime::from_secs_f64(1.0)).is_some());
+        assert!(maploc_geom::pose::interpolate_at(&traj, MonoTime::from_secs_f64(1.5)).is_none());
+        assert!(maploc_geom::pose::interpolate_at(&traj, MonoTime::from_secs_f64(-0.1)).is_none());
     }
 }
