@@ -122,16 +122,13 @@ impl CameraConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Point3;
 
     #[test]
-    fn default_extrinsic_maps_optical_axes_to_body_axes() {
-        let t = CameraConfig::default().t_imu_cam();
-        // CAM forward (z) is IMU forward (x), CAM right (x) is IMU -y (y is left), CAM down is -z.
-        let p = |x, y, z| t * Point3::new(x, y, z);
-        assert!((p(0.0, 0.0, 1.0) - Point3::new(0.94, 0.0, 0.0)).norm() < 1e-12);
-        assert!((p(1.0, 0.0, 0.0) - Point3::new(-0.06, -1.0, 0.0)).norm() < 1e-12);
-        assert!((p(0.0, 1.0, 0.0) - Point3::new(-0.06, 0.0, -1.0)).norm() < 1e-12);
+    fn the_default_mounting_is_the_rigs() {
+        // What the axes mean is geom's test (rig.rs); here: [camera] carries exactly that.
+        let want = Extrinsic::default().pose().unwrap();
+        assert_eq!(CameraConfig::default().t_imu_cam(), want);
+        assert_eq!(CameraConfig::default().rig().t_imu_cam, Extrinsic::default());
     }
 
     #[test]
