@@ -17,35 +17,24 @@
 //! within about 100 ms. Channels are bounded crossbeam channels (preallocated arrays): no
 //! allocation per message.
 
-use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, AtomicU8, Ordering};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use crossbeam_channel::{bounded, Receiver, Sender};
-use nalgebra::Vector3;
+use crossbeam_channel::bounded;
 
-use maploc_cloud::projection::{project_depth, DepthRange};
-use maploc_devices::clock::host_now;
-use maploc_devices::{DepthSource, FramePool, ImuSource, SourceError};
+use maploc_cloud::projection::DepthRange;
+use maploc_devices::{DepthSource, ImuSource};
 use maploc_fusion::cloud_side::CloudSide;
-use maploc_fusion::{
-    Correction, FrameFilter, ImuSide, PoseEstimate, Registrar, TrackingState, Verdict,
-};
-use maploc_geom::{CloudFrame, DepthFrame, ImuRecord, MonoTime, PointCloud};
+use maploc_fusion::{Correction, FrameFilter, ImuSide, PoseEstimate, Registrar};
+use maploc_geom::{DepthFrame, MonoTime};
 use maploc_imu::Madgwick;
-use maploc_link::{
-    messages, odometry, EstimateIn, LinkParams, LinkState, OutputFrames, ResetCounter, UdpLink,
-};
+use maploc_link::{LinkParams, OutputFrames, UdpLink};
 
 use crate::affinity::{self, RunParams};
-use crate::latency::Histogram;
+use crate::counters::Counters;
+use crate::loops::{
+    cloud_loop, depth_loop, imu_loop, link_loop, CloudIo, ImuLoop, ToLink, FRAME_BUFFERS,
+};
 use crate::slot::LatestSlot;
-
-/// How long any loop waits on one thing before it looks at the stop flag again.
-const IMU_WAIT: Duration = Duration::from_millis(20);
-const FRAME_WAIT: Duration = Duration::from_millis(100);
-const REPLY_WAIT: Duration = Duration::from_millis(200);
-/// Depth buffers: one being filled, one waiting in the slot, one being projected, one spare.
-const FRAME_BUFFERS: usize = 4;
 
 /// What the daemon needs besides the sources and the localizer halves.
 #[derive(Clone, Debug)]
@@ -60,81 +49,6 @@ pub struct DaemonParams {
     pub gyro_variance: f64,
     /// Frame size the buffers are allocated for (a different one resizes them once).
     pub frame_size: (u32, u32),
-}
-
-/// Counters every thread updates and the status line reads (relaxed atomics: figures, not
-/// synchronisation).
-#[derive(Debug)]
-pub struct Counters {
-    pub imu_samples: AtomicU64,
-    pub imu_timeouts: AtomicU64,
-    pub frames_read: AtomicU64,
-    /// Displaced in the latest-wins slot, or no free buffer.
-    pub frames_dropped: AtomicU64,
-    pub frames_processed: AtomicU64,
-    pub fixes_accepted: AtomicU64,
-    pub fixes_rejected: AtomicU64,
-    pub reacquisitions: AtomicU64,
-    pub estimates_to_link_dropped: AtomicU64,
-    pub odometry_sent: AtomicU64,
-    pub heartbeats_sent: AtomicU64,
-    pub datagrams_in: AtomicU64,
-    pub malformed_in: AtomicU64,
-    /// Host time of the last accepted fix, ns (-1: none yet).
-    pub last_fix_ns: AtomicI64,
-    /// [`LinkState`] as a number (see [`state_code`]).
-    pub state: AtomicU8,
-    /// Host time of the first ODOMETRY sent, ns (-1: none yet).
-    pub first_odometry_ns: AtomicI64,
-    /// An IMU sample's host time to its ODOMETRY datagram's send().
-    pub imu_to_odometry: Histogram,
-    /// A frame's capture time to its correction applied on the IMU thread.
-    pub capture_to_correction: Histogram,
-}
-
-impl Default for Counters {
-    fn default() -> Self {
-        let zero = || AtomicU64::new(0);
-        Counters {
-            imu_samples: zero(),
-            imu_timeouts: zero(),
-            frames_read: zero(),
-            frames_dropped: zero(),
-            frames_processed: zero(),
-            fixes_accepted: zero(),
-            fixes_rejected: zero(),
-            reacquisitions: zero(),
-            estimates_to_link_dropped: zero(),
-            odometry_sent: zero(),
-            heartbeats_sent: zero(),
-            datagrams_in: zero(),
-            malformed_in: zero(),
-            last_fix_ns: AtomicI64::new(-1),
-            state: AtomicU8::new(0),
-            first_odometry_ns: AtomicI64::new(-1),
-            imu_to_odometry: Histogram::default(),
-            capture_to_correction: Histogram::default(),
-        }
-    }
-}
-
-fn state_code(s: LinkState) -> u8 {
-    match s {
-        LinkState::BeforeFirstFix => 0,
-        LinkState::Tracking => 1,
-        LinkState::Degraded => 2,
-        LinkState::Lost => 3,
-    }
-}
-
-/// The state's name for the status line.
-pub fn state_name(code: u8) -> &'static str {
-    match code {
-        0 => "STARTING",
-        1 => "TRACKING",
-        2 => "DEGRADED",
-        _ => "LOST",
-    }
 }
 
 /// Where the threads ended up, for the summary and the tests.
@@ -154,15 +68,6 @@ pub enum Ended {
     Stopped,
     /// The IMU source has no more data (a recording's end).
     SourceEnded,
-}
-
-/// One estimate on its way to the link thread.
-#[derive(Copy, Clone, Debug)]
-struct ToLink {
-    estimate: PoseEstimate,
-    angular_rate_imu: Vector3<f64>,
-    state: LinkState,
-    reset_counter: u8,
 }
 
 /// The localizer halves and the engines around them.
@@ -351,248 +256,5 @@ fn pin(core: Option<usize>, fifo: Option<u8>) -> ThreadPlace {
         cpus_allowed: affinity::current_thread_cpus_allowed(),
         realtime,
         warnings,
-    }
-}
-
-struct ImuLoop<I> {
-    source: I,
-    side: ImuSide,
-    madgwick: Madgwick,
-    corrections: Receiver<Correction>,
-    requests: Receiver<(u64, MonoTime)>,
-    replies: Sender<(u64, PoseEstimate)>,
-    to_link: Sender<ToLink>,
-    decimation: u32,
-}
-
-fn link_state(had_fix: bool, s: TrackingState) -> LinkState {
-    match (had_fix, s) {
-        (false, _) => LinkState::BeforeFirstFix,
-        (true, TrackingState::Tracking) => LinkState::Tracking,
-        (true, TrackingState::Degraded) => LinkState::Degraded,
-        (true, TrackingState::Lost) => LinkState::Lost,
-    }
-}
-
-fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &Counters) -> Ended {
-    let mut had_fix = false;
-    let mut reset = ResetCounter::default();
-    let mut n: u64 = 0;
-    while !stop.load(Ordering::Relaxed) {
-        while let Ok(correction) = l.corrections.try_recv() {
-            let outcome = l.side.apply_correction(&correction);
-            c.capture_to_correction
-                .record(host_now().0 - correction.t_capture.0);
-            match outcome.verdict {
-                Verdict::Rejected(_) => {
-                    c.fixes_rejected.fetch_add(1, Ordering::Relaxed);
-                }
-                v => {
-                    if v == Verdict::Reacquired && had_fix {
-                        // The estimate jumped: the autopilot must reset its EV fusion.
-                        reset.bump();
-                        c.reacquisitions.fetch_add(1, Ordering::Relaxed);
-                    }
-                    had_fix = true;
-                    c.fixes_accepted.fetch_add(1, Ordering::Relaxed);
-                    c.last_fix_ns.store(host_now().0, Ordering::Relaxed);
-                }
-            }
-        }
-        if let Ok((id, t)) = l.requests.try_recv() {
-            let _ = l.replies.try_send((id, l.side.estimate_at(t)));
-        }
-        let sample = match l.source.next_sample(IMU_WAIT) {
-            Ok(s) => s,
-            Err(SourceError::Ended { .. }) => {
-                stop.store(true, Ordering::SeqCst);
-                return Ended::SourceEnded;
-            }
-            Err(_) => {
-                c.imu_timeouts.fetch_add(1, Ordering::Relaxed);
-                continue;
-            }
-        };
-        let orientation = l.madgwick.update(&sample);
-        let estimate = l.side.on_imu(&ImuRecord {
-            sample,
-            orientation,
-        });
-        n += 1;
-        c.imu_samples.fetch_add(1, Ordering::Relaxed);
-        let state = link_state(had_fix, estimate.state);
-        c.state.store(state_code(state), Ordering::Relaxed);
-        if n.is_multiple_of(u64::from(l.decimation)) {
-            let bias = l.side.nominal().map_or(Vector3::zeros(), |x| x.bg);
-            let out = ToLink {
-                estimate,
-                angular_rate_imu: sample.gyro - bias,
-                state,
-                reset_counter: reset.0,
-            };
-            if l.to_link.try_send(out).is_err() {
-                c.estimates_to_link_dropped.fetch_add(1, Ordering::Relaxed);
-            }
-        }
-    }
-    Ended::Stopped
-}
-
-fn depth_loop<D: DepthSource>(
-    mut source: D,
-    slot: &LatestSlot<DepthFrame>,
-    returned: &Receiver<DepthFrame>,
-    (width, height): (u32, u32),
-    stop: &AtomicBool,
-    c: &Counters,
-) {
-    let mut pool = FramePool::new(FRAME_BUFFERS, width, height);
-    while !stop.load(Ordering::Relaxed) {
-        while let Ok(f) = returned.try_recv() {
-            pool.give_back(f);
-        }
-        let mut buffer = match pool.take() {
-            Some(b) => b,
-            None => match returned.recv_timeout(FRAME_WAIT) {
-                Ok(b) => b,
-                Err(_) => continue,
-            },
-        };
-        match source.next_frame(FRAME_WAIT, &mut buffer) {
-            Ok(()) => {
-                c.frames_read.fetch_add(1, Ordering::Relaxed);
-                if let Some(old) = slot.offer(buffer) {
-                    c.frames_dropped.fetch_add(1, Ordering::Relaxed);
-                    pool.give_back(old);
-                }
-            }
-            Err(SourceError::Ended { .. }) => {
-                pool.give_back(buffer);
-                // The recording's frames are over; the IMU stream decides when the run ends.
-                while !stop.load(Ordering::Relaxed) {
-                    std::thread::sleep(FRAME_WAIT);
-                }
-            }
-            Err(_) => pool.give_back(buffer),
-        }
-    }
-}
-
-struct CloudIo<'a> {
-    slot: &'a LatestSlot<DepthFrame>,
-    returned: Sender<DepthFrame>,
-    requests: Sender<(u64, MonoTime)>,
-    replies: Receiver<(u64, PoseEstimate)>,
-    corrections: Sender<Correction>,
-}
-
-fn cloud_loop<F: FrameFilter, R: Registrar>(
-    mut side: CloudSide<F, R>,
-    io: CloudIo<'_>,
-    range: &DepthRange,
-    pixels: usize,
-    stop: &AtomicBool,
-    c: &Counters,
-) {
-    let mut frame = CloudFrame {
-        t: MonoTime::ZERO,
-        cloud: PointCloud::default(),
-    };
-    // Sized for the configured frame once: a larger frame later would grow them mid-flight.
-    frame.cloud.points.reserve(pixels);
-    side.reserve(pixels);
-    let mut request_id: u64 = 0;
-    while !stop.load(Ordering::Relaxed) {
-        let Some(depth) = io.slot.take(FRAME_WAIT) else {
-            continue;
-        };
-        project_depth(&depth, range, &mut frame.cloud);
-        frame.t = depth.t;
-        let _ = io.returned.try_send(depth);
-        let capture = side.capture_time(&frame);
-        request_id += 1;
-        // A reply to an earlier request that timed out is stale.
-        while io.replies.try_recv().is_ok() {}
-        if io
-            .requests
-            .send_timeout((request_id, capture), REPLY_WAIT)
-            .is_err()
-        {
-            continue;
-        }
-        let predicted = loop {
-            match io.replies.recv_timeout(REPLY_WAIT) {
-                Ok((id, e)) if id == request_id => break Some(e),
-                Ok(_) => continue,
-                Err(_) => break None,
-            }
-        };
-        let Some(predicted) = predicted else { continue };
-        let correction = side.on_frame(&frame, &predicted);
-        c.frames_processed.fetch_add(1, Ordering::Relaxed);
-        let _ = io.corrections.send_timeout(correction, REPLY_WAIT);
-    }
-}
-
-fn link_loop(
-    mut link: UdpLink,
-    params: &LinkParams,
-    frames: &OutputFrames,
-    gyro_variance: f64,
-    estimates: &Receiver<ToLink>,
-    c: &Counters,
-) {
-    const HEARTBEAT_NS: i64 = 1_000_000_000;
-    const ORIGIN_EVERY: u64 = 30;
-    let mut last_heartbeat: Option<i64> = None;
-    let mut state = LinkState::BeforeFirstFix;
-    let while_lost = params.while_lost.into();
-    loop {
-        match estimates.recv_timeout(Duration::from_millis(20)) {
-            Ok(m) => {
-                state = m.state;
-                let e = EstimateIn {
-                    time_usec: (m.estimate.t.0.max(0) / 1_000) as u64,
-                    t_map_imu: m.estimate.t_map_imu,
-                    velocity_map: m.estimate.velocity_map,
-                    angular_rate_imu: m.angular_rate_imu,
-                    covariance: m.estimate.covariance,
-                    velocity_covariance_map: None,
-                    angular_rate_variance: gyro_variance,
-                    state: m.state,
-                    reset_counter: m.reset_counter,
-                };
-                if let Some(o) = odometry(&e, frames, while_lost) {
-                    link.send(&messages::odometry(&o));
-                    let sent = host_now().0;
-                    c.imu_to_odometry.record(sent - m.estimate.t.0);
-                    if c.odometry_sent.fetch_add(1, Ordering::Relaxed) == 0 {
-                        c.first_odometry_ns.store(sent, Ordering::Relaxed);
-                    }
-                }
-            }
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
-        }
-        let now = host_now().0;
-        link.poll(now);
-        if last_heartbeat.is_none_or(|t| now - t >= HEARTBEAT_NS) {
-            link.send(&messages::heartbeat(state));
-            let beats = c.heartbeats_sent.fetch_add(1, Ordering::Relaxed);
-            if let Some(origin) = &params.gps_origin {
-                if beats.is_multiple_of(ORIGIN_EVERY) {
-                    link.send(&messages::gps_global_origin(
-                        origin,
-                        link.address().system_id,
-                        (now.max(0) / 1_000) as u64,
-                    ));
-                }
-            }
-            last_heartbeat = Some(now);
-        }
-        c.datagrams_in
-            .store(link.counters.datagrams_in, Ordering::Relaxed);
-        c.malformed_in
-            .store(link.counters.malformed_in, Ordering::Relaxed);
     }
 }

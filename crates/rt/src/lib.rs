@@ -2,16 +2,19 @@
 //! on pinned cores, a latest-wins frame hand-off, the MAVLink link thread — and real-time
 //! sources made from recordings and the simulator, so the whole daemon runs without hardware.
 //!
-//! [`daemon`] holds the threads and their loops, [`slot`] the frame hand-off, [`affinity`]
+//! [`daemon`] starts the threads (their loops are in `loops`), [`counters`] what they count, [`slot`] the frame hand-off, [`affinity`]
 //! the pinning and SCHED_FIFO (`[run]`), [`paced`] the real-time sources.
 
 pub mod affinity;
+pub mod counters;
 pub mod daemon;
 pub mod latency;
+mod loops;
 pub mod paced;
 pub mod slot;
 
 pub use affinity::RunParams;
-pub use daemon::{run, Counters, DaemonParams, Ended, Parts, Placement};
+pub use counters::Counters;
+pub use daemon::{run, DaemonParams, Ended, Parts, Placement};
 pub use paced::{depth_frames_of, fit_intrinsics, PacedDepth, PacedImu, Pacer};
 pub use slot::LatestSlot;

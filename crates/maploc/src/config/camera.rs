@@ -128,7 +128,10 @@ mod tests {
         // What the axes mean is geom's test (rig.rs); here: [camera] carries exactly that.
         let want = Extrinsic::default().pose().unwrap();
         assert_eq!(CameraConfig::default().t_imu_cam(), want);
-        assert_eq!(CameraConfig::default().rig().t_imu_cam, Extrinsic::default());
+        assert_eq!(
+            CameraConfig::default().rig().t_imu_cam,
+            Extrinsic::default()
+        );
     }
 
     #[test]

@@ -9,17 +9,19 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use clap::Args;
 
-use maploc_devices::clock::host_now;
 use maploc_devices::{DepthSource, ImuSource};
 use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_geom::{PointCloud, Sequence};
 use maploc_link::{Address, OutputFrames, UdpLink};
-use maploc_rt::daemon::{state_name, Counters};
-use maploc_rt::{depth_frames_of, DaemonParams, Ended, PacedDepth, PacedImu, Pacer, Parts};
+use maploc_rt::counters::Counters;
+use maploc_rt::{depth_frames_of, DaemonParams, PacedDepth, PacedImu, Pacer, Parts};
 
 use crate::cmd::replay::localizer_params;
 use crate::cmd::simulate::{SceneArg, SimulateArgs, TrajectoryArg};
 use crate::config::Config;
+
+mod status;
+use status::{print_summary, watch};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -447,157 +449,4 @@ mod devices {
             started,
         )
     }
-}
-
-/// The status line every `status_interval_s`, the status file every second, the deadline.
-fn watch(
-    counters: &Counters,
-    run: &maploc_rt::RunParams,
-    status: Option<&Path>,
-    deadline: Option<Instant>,
-) {
-    let mut last_line = Instant::now();
-    let mut last_file = Instant::now();
-    let mut previous = snapshot(counters);
-    while !STOP.load(Ordering::SeqCst) {
-        std::thread::sleep(Duration::from_millis(100));
-        if deadline.is_some_and(|d| Instant::now() >= d) {
-            STOP.store(true, Ordering::SeqCst);
-            break;
-        }
-        if let Some(path) = status {
-            if last_file.elapsed() >= Duration::from_secs(1) {
-                last_file = Instant::now();
-                if let Err(e) = write_status(path, counters) {
-                    eprintln!("run: warning: status file {}: {e}", path.display());
-                }
-            }
-        }
-        let dt = last_line.elapsed().as_secs_f64();
-        if dt >= run.status_interval_s {
-            let now = snapshot(counters);
-            let rate = |i: usize| (now[i] - previous[i]) as f64 / dt;
-            eprintln!(
-                "run: {} | imu {:.0} Hz, depth {:.1} Hz, fixes {:.1} Hz, odometry {:.1} Hz | dropped frames {} | last fix {}",
-                state_name(counters.state.load(Ordering::Relaxed)),
-                rate(0),
-                rate(1),
-                rate(2),
-                rate(3),
-                now[4],
-                fix_age(counters)
-            );
-            previous = now;
-            last_line = Instant::now();
-        }
-    }
-}
-
-fn snapshot(c: &Counters) -> [u64; 5] {
-    [
-        c.imu_samples.load(Ordering::Relaxed),
-        c.frames_read.load(Ordering::Relaxed),
-        c.fixes_accepted.load(Ordering::Relaxed),
-        c.odometry_sent.load(Ordering::Relaxed),
-        c.frames_dropped.load(Ordering::Relaxed),
-    ]
-}
-
-/// Process start (the host clock's zero is its first reading, in main) to the first ODOMETRY.
-fn first_odometry_s(c: &Counters) -> Option<f64> {
-    let t = c.first_odometry_ns.load(Ordering::Relaxed);
-    (t >= 0).then_some(t as f64 * 1e-9)
-}
-
-fn fix_age(c: &Counters) -> String {
-    match c.last_fix_ns.load(Ordering::Relaxed) {
-        t if t < 0 => "none yet".to_owned(),
-        t => format!("{:.2} s ago", (host_now().0 - t) as f64 * 1e-9),
-    }
-}
-
-fn status_json(c: &Counters) -> serde_json::Value {
-    let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
-    serde_json::json!({
-        "state": state_name(c.state.load(Ordering::Relaxed)),
-        "imu_samples": g(&c.imu_samples),
-        "imu_timeouts": g(&c.imu_timeouts),
-        "frames_read": g(&c.frames_read),
-        "frames_dropped": g(&c.frames_dropped),
-        "frames_processed": g(&c.frames_processed),
-        "fixes_accepted": g(&c.fixes_accepted),
-        "fixes_rejected": g(&c.fixes_rejected),
-        "reacquisitions": g(&c.reacquisitions),
-        "odometry_sent": g(&c.odometry_sent),
-        "heartbeats_sent": g(&c.heartbeats_sent),
-        "datagrams_in": g(&c.datagrams_in),
-        "malformed_in": g(&c.malformed_in),
-        "last_fix_age_s": match c.last_fix_ns.load(Ordering::Relaxed) {
-            t if t < 0 => serde_json::Value::Null,
-            t => serde_json::json!((host_now().0 - t) as f64 * 1e-9),
-        },
-    })
-}
-
-/// Replaced atomically: a reader never sees half a file.
-fn write_status(path: &Path, c: &Counters) -> std::io::Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&status_json(c))?)?;
-    std::fs::rename(&tmp, path)
-}
-
-fn print_summary(c: &Counters, p: &maploc_rt::Placement, ended: &Ended, elapsed: Duration) {
-    let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
-    println!(
-        "run summary: {} after {:.1} s",
-        match ended {
-            Ended::Stopped => "stopped",
-            Ended::SourceEnded => "the recording ended",
-        },
-        elapsed.as_secs_f64()
-    );
-    println!(
-        "  imu samples {} (timeouts {}), depth frames read {}, dropped {}, processed {}",
-        g(&c.imu_samples),
-        g(&c.imu_timeouts),
-        g(&c.frames_read),
-        g(&c.frames_dropped),
-        g(&c.frames_processed)
-    );
-    println!(
-        "  fixes accepted {}, rejected {}, re-acquisitions {}; final state {}",
-        g(&c.fixes_accepted),
-        g(&c.fixes_rejected),
-        g(&c.reacquisitions),
-        state_name(c.state.load(Ordering::Relaxed))
-    );
-    println!(
-        "  mavlink: odometry {}, heartbeats {}, datagrams in {} (malformed {}), estimates not handed to the link {}",
-        g(&c.odometry_sent),
-        g(&c.heartbeats_sent),
-        g(&c.datagrams_in),
-        g(&c.malformed_in),
-        g(&c.estimates_to_link_dropped)
-    );
-    let ms = |h: &maploc_rt::latency::Histogram, q| {
-        h.quantile_s(q)
-            .map_or("-".to_owned(), |s| format!("{:.2}", s * 1e3))
-    };
-    println!(
-        "  latency (ms, median / p99): IMU sample -> ODOMETRY sent {} / {}, frame capture -> correction applied {} / {}",
-        ms(&c.imu_to_odometry, 0.5),
-        ms(&c.imu_to_odometry, 0.99),
-        ms(&c.capture_to_correction, 0.5),
-        ms(&c.capture_to_correction, 0.99)
-    );
-    if let Some(first) = first_odometry_s(c) {
-        println!("  first ODOMETRY {first:.2} s after the process started");
-    }
-    println!(
-        "  threads: imu on cpus {} (SCHED_FIFO {}), cloud on cpus {}, link on cpus {}",
-        p.imu_cpus_allowed.as_deref().unwrap_or("?"),
-        if p.imu_realtime { "yes" } else { "no" },
-        p.cloud_cpus_allowed.as_deref().unwrap_or("?"),
-        p.link_cpus_allowed.as_deref().unwrap_or("?")
-    );
 }
