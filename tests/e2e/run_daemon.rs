@@ -417,6 +417,60 @@ fn a_kidnap_is_reported_lost_with_nan_pose_and_the_reacquisition_bumps_reset_cou
 }
 
 #[test]
+fn a_restart_resumes_from_the_saved_state_without_a_rest_recording() {
+    let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    simulate(dir.path(), &["--duration", "6"]);
+    let state = dir.path().join("state");
+    let source = format!("sequence:{}", dir.path().display());
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let first = &[
+        "--source",
+        &source,
+        "--state-dir",
+        state.to_str().unwrap(),
+        "--duration",
+        "3",
+    ];
+    let mut child = spawn_run(first, socket.local_addr().unwrap());
+    let (_, out) = collect(&mut child, &socket, Duration::from_secs(60), |_, _| {});
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("starting afresh: no saved state"),
+        "{stdout}"
+    );
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(state.join("state.json")).unwrap()).unwrap();
+    assert_eq!(saved["tracked"], true, "{saved}");
+    let (_, host0, rec0) = start_lines(&stdout);
+    let saved_at = (saved["host_t_ns"].as_i64().unwrap() - host0 + rec0) as f64 * 1e-9;
+    assert!(saved_at > 0.5, "saved at {saved_at} s of the recording");
+
+    // The supervisor restarts it half a second of flight later: no rest, the old origin stale.
+    let from = format!("{:.3}", saved_at + 0.5);
+    let second = &[
+        "--source",
+        &source,
+        "--state-dir",
+        state.to_str().unwrap(),
+        "--from",
+        &from,
+    ];
+    let mut child = spawn_run(second, socket.local_addr().unwrap());
+    let (s, out) = collect(&mut child, &socket, Duration::from_secs(60), |_, _| {});
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("resuming from the state saved"), "{stdout}");
+    assert!(stdout.contains("final state TRACKING"), "{stdout}");
+    let tail = &s.odometry[s.odometry.len() * 3 / 4..];
+    assert!(
+        tail.iter().all(|(_, o)| o.quality > 0),
+        "tracking at the end\n{stdout}"
+    );
+}
+
+#[test]
 fn bad_arguments_are_one_clear_line() {
     for (args, says) in [
         (

@@ -68,7 +68,10 @@ pub fn gravity_in_map(params: &LocalizerParams, init: &Init) -> Result<Vector3<f
 pub fn eskf_start(params: &LocalizerParams, init: &Init, gravity_map: Vector3<f64>) -> Filter {
     let rest = init.rest_samples();
     let n = rest.len().max(1) as f64;
-    let bg = rest.iter().map(|r| r.sample.gyro).sum::<Vector3<f64>>() / n;
+    let bg = match params.eskf.initial_gyro_bias {
+        Some(b) => Vector3::from(b),
+        None => rest.iter().map(|r| r.sample.gyro).sum::<Vector3<f64>>() / n,
+    };
     let ba = initial_accel_bias(params);
     let rest_force = if rest.is_empty() {
         init.origin.rotation.inverse() * -gravity_map

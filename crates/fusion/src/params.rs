@@ -58,6 +58,9 @@ pub struct EskfParams {
     /// Known accelerometer bias (IMU axes, m/s^2), e.g. from a six-position calibration: the
     /// initial bias estimate, and removed from the rest recording before gravity is derived.
     pub initial_accel_bias: Option<[f64; 3]>,
+    /// Known gyro bias (IMU axes, rad/s), e.g. persisted by a daemon that restarts in flight:
+    /// the initial estimate instead of the mean rate of the rest recording.
+    pub initial_gyro_bias: Option<[f64; 3]>,
     /// Correct delayed fixes at their capture time and re-propagate (true), or apply them as if
     /// they were current (false; only for comparison, it is measurably worse).
     pub delay_compensation: bool,
@@ -80,6 +83,7 @@ impl Default for EskfParams {
             gravity_magnitude: STANDARD_GRAVITY,
             gravity_map: None,
             initial_accel_bias: None,
+            initial_gyro_bias: None,
             delay_compensation: true,
             history_len: 512,
         }

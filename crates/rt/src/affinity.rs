@@ -16,6 +16,8 @@ pub struct RunParams {
     pub imu_fifo_priority: u8,
     /// Seconds between status lines in the log.
     pub status_interval_s: f64,
+    /// With `--state-dir`: resume from a saved state at most this old (seconds, wall clock).
+    pub resume_within_s: f64,
 }
 
 impl Default for RunParams {
@@ -25,6 +27,7 @@ impl Default for RunParams {
             cloud_core: None,
             imu_fifo_priority: 10,
             status_interval_s: 5.0,
+            resume_within_s: 30.0,
         }
     }
 }
@@ -56,6 +59,12 @@ impl RunParams {
             return Err(format!(
                 "[run] imu_fifo_priority = {}: SCHED_FIFO priorities are 1..=99 (0: off)",
                 self.imu_fifo_priority
+            ));
+        }
+        if !(self.resume_within_s.is_finite() && self.resume_within_s >= 0.0) {
+            return Err(format!(
+                "[run] resume_within_s = {}: must be zero or positive seconds",
+                self.resume_within_s
             ));
         }
         if !(self.status_interval_s.is_finite() && self.status_interval_s > 0.0) {

@@ -19,7 +19,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crossbeam_channel::bounded;
+use crossbeam_channel::{bounded, Sender};
 
 use maploc_cloud::projection::DepthRange;
 use maploc_devices::{DepthSource, ImuSource};
@@ -34,6 +34,7 @@ use crate::counters::Counters;
 use crate::loops::{
     cloud_loop, depth_loop, imu_loop, link_loop, CloudIo, ImuLoop, ToLink, FRAME_BUFFERS,
 };
+use crate::resume::PersistedState;
 use crate::slot::LatestSlot;
 
 /// What the daemon needs besides the sources and the localizer halves.
@@ -79,6 +80,9 @@ pub struct Parts<I, D, F: FrameFilter, R: Registrar> {
     pub madgwick: Madgwick,
     pub link: UdpLink,
     pub frames: OutputFrames,
+    /// Where the IMU thread hands its state about once a second, for a restart to resume from
+    /// (never waited on: a full channel skips that second).
+    pub persist: Option<Sender<PersistedState>>,
 }
 
 /// Runs until `stop` is set or the IMU source ends. A panic in any thread sets `stop` (see
@@ -103,6 +107,7 @@ where
         madgwick,
         link,
         frames,
+        persist,
     } = parts;
     let (imu_core, cloud_core) = affinity::placement(&params.run, affinity::available_cores());
     let mut placement = Placement::default();
@@ -137,6 +142,8 @@ where
                             replies: resp_tx,
                             to_link: link_tx,
                             decimation,
+                            persist,
+                            persist_every: params.imu_rate_hz.round().max(1.0) as u64,
                         },
                         stop,
                         counters,

@@ -11,6 +11,7 @@ pub mod daemon;
 pub mod latency;
 mod loops;
 pub mod paced;
+pub mod resume;
 pub mod slot;
 
 pub use affinity::RunParams;

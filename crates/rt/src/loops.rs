@@ -22,6 +22,7 @@ use maploc_link::{
 
 use crate::counters::{state_code, Counters};
 use crate::daemon::Ended;
+use crate::resume::{unix_now_s, PersistedState};
 use crate::slot::LatestSlot;
 
 /// How long any loop waits on one thing before it looks at the stop flag again.
@@ -49,6 +50,8 @@ pub(crate) struct ImuLoop<I> {
     pub(crate) replies: Sender<(u64, PoseEstimate)>,
     pub(crate) to_link: Sender<ToLink>,
     pub(crate) decimation: u32,
+    pub(crate) persist: Option<Sender<PersistedState>>,
+    pub(crate) persist_every: u64,
 }
 
 pub(crate) fn link_state(had_fix: bool, s: TrackingState) -> LinkState {
@@ -108,6 +111,26 @@ pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &C
         c.imu_samples.fetch_add(1, Ordering::Relaxed);
         let state = link_state(had_fix, estimate.state);
         c.state.store(state_code(state), Ordering::Relaxed);
+        if let Some(persist) = l
+            .persist
+            .as_ref()
+            .filter(|_| n.is_multiple_of(l.persist_every))
+        {
+            if let Some(x) = l.side.nominal() {
+                let q = x.q.coords;
+                let _ = persist.try_send(PersistedState {
+                    unix_time_s: unix_now_s(),
+                    host_t_ns: estimate.t.0,
+                    position: x.p.into(),
+                    orientation_xyzw: [q.x, q.y, q.z, q.w],
+                    velocity_map: x.v.into(),
+                    accel_bias: x.ba.into(),
+                    gyro_bias: x.bg.into(),
+                    gravity_map: x.g.into(),
+                    tracked: matches!(state, LinkState::Tracking | LinkState::Degraded),
+                });
+            }
+        }
         if n.is_multiple_of(u64::from(l.decimation)) {
             let bias = l.side.nominal().map_or(Vector3::zeros(), |x| x.bg);
             let out = ToLink {

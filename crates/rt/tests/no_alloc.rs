@@ -70,6 +70,7 @@ fn the_daemon_loops_allocate_nothing_per_sample_or_frame() {
         false,
     )
     .unwrap();
+    let (persist_tx, _persist_rx) = crossbeam_channel::bounded(1);
     let parts = Parts {
         imu_source: PacedImu::new("sim", seq.imu.iter().map(|r| r.sample).collect(), pacer),
         depth_source: PacedDepth::new("sim", depth, pacer),
@@ -78,6 +79,8 @@ fn the_daemon_loops_allocate_nothing_per_sample_or_frame() {
         madgwick: maploc_imu::Madgwick::new(Default::default()),
         link,
         frames,
+        // Kept full (never drained): the IMU thread's try_send must not allocate either way.
+        persist: Some(persist_tx),
     };
     let daemon = DaemonParams {
         run: maploc_rt::RunParams {

@@ -49,6 +49,13 @@ pub struct RunArgs {
     /// Write the status as JSON to FILE, replaced atomically each second.
     #[arg(long)]
     pub status: Option<PathBuf>,
+    /// Save the state there each second, and resume from it at start when it is fresh (a
+    /// restart in flight: no rest recording, no stale origin). systemd's StateDirectory.
+    #[arg(long)]
+    pub state_dir: Option<PathBuf>,
+    /// `sequence:` or `sim` source: start this many seconds into the recording.
+    #[arg(long, default_value_t = 0.0)]
+    pub from: f64,
     /// Stop after this many seconds (default: at SIGINT / SIGTERM or the recording's end).
     #[arg(long)]
     pub duration: Option<f64>,
@@ -196,6 +203,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         rec.seq.origin = maploc_formats::sequence::read_origin(p)
             .with_context(|| format!("reading the origin {}", p.display()))?;
     }
+    start_at(&mut rec.seq, args.from)?;
+    let mut params = params;
+    if let Some(saved) = resume_state(&args, &cfg) {
+        resume_from(&saved, &mut params, &mut rec.seq.origin);
+        rec.seq.calibration.clear();
+    }
     if rec.seq.imu.len() < 2 {
         bail!("{}: fewer than two IMU samples", rec.name);
     }
@@ -225,6 +238,77 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let imu_source = PacedImu::new(&rec.name, imu.iter().map(|r| r.sample).collect(), pacer);
     let depth_source = PacedDepth::new(&rec.name, depth, pacer);
     daemon.serve(&args, &cfg, imu_source, depth_source, started)
+}
+
+/// Drops what a recording holds before `from_s` seconds (its first sample's time is 0).
+fn start_at(seq: &mut Sequence, from_s: f64) -> anyhow::Result<()> {
+    if from_s == 0.0 {
+        return Ok(());
+    }
+    if !(from_s.is_finite() && from_s > 0.0) {
+        bail!("--from {from_s}: must be positive seconds");
+    }
+    let t0 = seq
+        .imu
+        .first()
+        .map_or(maploc_geom::MonoTime::ZERO, |r| r.sample.t);
+    let from = maploc_geom::MonoTime(t0.0 + (from_s * 1e9).round() as i64);
+    seq.imu.retain(|r| r.sample.t >= from);
+    seq.frames.retain(|f| f.t >= from);
+    if seq.imu.len() < 2 || seq.frames.is_empty() {
+        bail!("--from {from_s}: the recording ends before that");
+    }
+    Ok(())
+}
+
+/// The saved state to resume from, when `--state-dir` has a fresh and tracked one.
+fn resume_state(args: &RunArgs, cfg: &Config) -> Option<maploc_rt::resume::PersistedState> {
+    let dir = args.state_dir.as_deref()?;
+    match maploc_rt::resume::read_fresh(
+        dir,
+        cfg.run.resume_within_s,
+        maploc_rt::resume::unix_now_s(),
+    ) {
+        Ok(s) => {
+            println!(
+                "run: resuming from the state saved {:.1} s ago in {} (no rest recording)",
+                maploc_rt::resume::unix_now_s() - s.unix_time_s,
+                dir.display()
+            );
+            Some(s)
+        }
+        Err(why) => {
+            println!("run: starting afresh: {why}");
+            None
+        }
+    }
+}
+
+/// Starts the filter from a saved state: its pose as the origin, its gravity and biases as
+/// known, and an uncertainty wide enough that the first frames go through acquisition (the
+/// rig moved on while the daemon was down).
+fn resume_from(
+    s: &maploc_rt::resume::PersistedState,
+    params: &mut maploc_fusion::LocalizerParams,
+    origin: &mut maploc_geom::Pose,
+) {
+    let [x, y, z, w] = s.orientation_xyzw;
+    *origin = maploc_geom::Pose::from_parts(
+        nalgebra::Translation3::from(nalgebra::Vector3::from(s.position)),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+    );
+    let e = &mut params.eskf;
+    e.gravity_map = Some(s.gravity_map);
+    e.initial_accel_bias = Some(s.accel_bias);
+    e.initial_gyro_bias = Some(s.gyro_bias);
+    let ra = &params.reacquire;
+    e.initial_sigma_position = e
+        .initial_sigma_position
+        .max(1.5 * ra.trigger_sigma_position);
+    e.initial_sigma_rotation = e
+        .initial_sigma_rotation
+        .max(1.5 * ra.trigger_sigma_rotation);
+    e.initial_sigma_velocity = e.initial_sigma_velocity.max(1.0);
 }
 
 /// Everything built before the sources start: the localizer halves, the output frames, the
@@ -325,6 +409,12 @@ impl Daemon {
         ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
             .context("installing the SIGINT / SIGTERM handler")?;
         let counters = Counters::default();
+        let (persist_tx, persist_rx) = crossbeam_channel::bounded(1);
+        let state_dir = args.state_dir.as_deref();
+        if let Some(dir) = state_dir {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating the state directory {}", dir.display()))?;
+        }
         let parts = Parts {
             imu_source,
             depth_source,
@@ -333,13 +423,22 @@ impl Daemon {
             madgwick: maploc_imu::Madgwick::new(maploc_imu::MadgwickParams::default()),
             link: self.link,
             frames: self.frames,
+            persist: state_dir.map(|_| persist_tx),
         };
         let deadline = args
             .duration
             .map(|d| Instant::now() + Duration::from_secs_f64(d.max(0.0)));
         let daemon_params = self.params;
         let (ended, placement) = std::thread::scope(|s| {
-            let watcher = s.spawn(|| watch(&counters, &cfg.run, args.status.as_deref(), deadline));
+            let watcher = s.spawn(|| {
+                watch(
+                    &counters,
+                    &cfg.run,
+                    args.status.as_deref(),
+                    state_dir.map(|d| (d, &persist_rx)),
+                    deadline,
+                )
+            });
             let out = maploc_rt::run(parts, &daemon_params, &STOP, &counters);
             STOP.store(true, Ordering::SeqCst);
             let _ = watcher.join();
@@ -394,20 +493,30 @@ mod devices {
             .as_deref()
             .context("--source devices needs --origin FILE (the start pose t_map_imu)")?;
         let map = load_map(map_path, cfg)?;
-        let origin = maploc_formats::sequence::read_origin(origin_path)
+        let mut origin = maploc_formats::sequence::read_origin(origin_path)
             .with_context(|| format!("reading the origin {}", origin_path.display()))?;
-        let mut imu = PhidgetImu::open(
-            HidrawTransport::new(cfg.devices.phidget.serial.clone()),
-            cfg.devices.phidget.clone(),
-        )
-        .context("opening the PhidgetSpatial (`maploc devices` says what is plugged in)")?;
+        let mut params = *params;
+        let mut phidget = cfg.devices.phidget.clone();
+        let mut rest_s = args.rest.max(0.0);
+        if let Some(saved) = resume_state(args, cfg) {
+            // A restart in flight: the rig may be moving, so neither a rest recording nor the
+            // firmware's gyro zeroing.
+            resume_from(&saved, &mut params, &mut origin);
+            phidget.zero_gyro = false;
+            rest_s = 0.0;
+        }
+        let params = &params;
+        let mut imu = PhidgetImu::open(HidrawTransport::new(phidget.serial.clone()), phidget)
+            .context("opening the PhidgetSpatial (`maploc devices` says what is plugged in)")?;
         let depth = XtionSource::open(cfg.devices.xtion.clone())
             .context("opening the Xtion (`maploc devices` says what is plugged in)")?;
         // The rest recording: gravity in MAP and the gyro bias come from it.
         let mut rest = Vec::new();
         let mut madgwick = maploc_imu::Madgwick::new(maploc_imu::MadgwickParams::default());
-        let until = Instant::now() + Duration::from_secs_f64(args.rest.max(0.0));
-        eprintln!("run: {} s of IMU at rest: keep the rig still", args.rest);
+        let until = Instant::now() + Duration::from_secs_f64(rest_s);
+        if rest_s > 0.0 {
+            eprintln!("run: {rest_s} s of IMU at rest: keep the rig still");
+        }
         while Instant::now() < until {
             match imu.next_sample(Duration::from_millis(100)) {
                 Ok(s) => rest.push(maploc_geom::ImuRecord {

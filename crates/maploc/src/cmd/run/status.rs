@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 use maploc_devices::clock::host_now;
 use maploc_rt::counters::{state_name, Counters};
+use maploc_rt::resume::PersistedState;
 use maploc_rt::Ended;
 
 use super::STOP;
@@ -16,13 +17,28 @@ pub(super) fn watch(
     counters: &Counters,
     run: &maploc_rt::RunParams,
     status: Option<&Path>,
+    state: Option<(&Path, &crossbeam_channel::Receiver<PersistedState>)>,
     deadline: Option<Instant>,
 ) {
+    let mut state_failed = false;
     let mut last_line = Instant::now();
     let mut last_file = Instant::now();
     let mut previous = snapshot(counters);
     while !STOP.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(100));
+        if let Some((dir, saved)) = state {
+            if let Ok(s) = saved.try_recv() {
+                if let Err(e) = maploc_rt::resume::write(dir, &s) {
+                    if !state_failed {
+                        eprintln!(
+                            "run: warning: cannot save the state in {}: {e}",
+                            dir.display()
+                        );
+                        state_failed = true;
+                    }
+                }
+            }
+        }
         if deadline.is_some_and(|d| Instant::now() >= d) {
             STOP.store(true, Ordering::SeqCst);
             break;
