@@ -7,18 +7,6 @@ mod common;
 use common::*;
 use maploc_geom::{PointCloud, Pose};
 use maploc_register::*;
-use std::sync::OnceLock;
-
-fn room_index() -> &'static MapIndex {
-    static MAP: OnceLock<MapIndex> = OnceLock::new();
-    MAP.get_or_init(|| {
-        MapIndex::build(
-            &surface_map(&furnished_room(), 0.03, None),
-            &MapIndexParams::default(),
-        )
-        .unwrap()
-    })
-}
 
 /// The factors: PCL's point-to-point (SVD update; it crawls, so more iterations and tighter
 /// thresholds than PCL's defaults), point-to-plane, and point-to-plane with point-to-point

@@ -11,18 +11,6 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use std::cell::RefCell;
-use std::sync::OnceLock;
-
-fn room_index() -> &'static MapIndex {
-    static MAP: OnceLock<MapIndex> = OnceLock::new();
-    MAP.get_or_init(|| {
-        MapIndex::build(
-            &surface_map(&furnished_room(), 0.03, None),
-            &MapIndexParams::default(),
-        )
-        .unwrap()
-    })
-}
 
 fn runner(cases: u32) -> TestRunner {
     TestRunner::new_with_rng(

@@ -245,3 +245,15 @@ pub fn offset(seed: u64, trans_m: f64, rot_deg: f64) -> Pose {
         nalgebra::UnitQuaternion::from_scaled_axis(axis * rot_deg.to_radians()),
     )
 }
+
+/// The furnished room's map (3 cm surface sampling), indexed once per test binary.
+pub fn room_index() -> &'static maploc_register::MapIndex {
+    static MAP: std::sync::OnceLock<maploc_register::MapIndex> = std::sync::OnceLock::new();
+    MAP.get_or_init(|| {
+        maploc_register::MapIndex::build(
+            &surface_map(&furnished_room(), 0.03, None),
+            &maploc_register::MapIndexParams::default(),
+        )
+        .unwrap()
+    })
+}
