@@ -1,7 +1,7 @@
 //! What the threads count, for the status line, the status file and the summary: relaxed
 //! atomics (figures, not synchronisation) and the latency histograms.
 
-use std::sync::atomic::{AtomicI64, AtomicU64, AtomicU8};
+use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU64, AtomicU8, Ordering};
 
 use maploc_link::LinkState;
 
@@ -31,6 +31,9 @@ pub struct Counters {
     pub state: AtomicU8,
     /// Host time of the first ODOMETRY sent, ns (-1: none yet).
     pub first_odometry_ns: AtomicI64,
+    /// Kernel thread ids of the IMU, depth, cloud and link threads (0 until started), for
+    /// their CPU time in /proc.
+    pub thread_ids: [AtomicI32; 4],
     /// An IMU sample's host time to its ODOMETRY datagram's send().
     pub imu_to_odometry: Histogram,
     /// A frame's capture time to its correction applied on the IMU thread.
@@ -57,6 +60,7 @@ impl Default for Counters {
             last_fix_ns: AtomicI64::new(-1),
             state: AtomicU8::new(0),
             first_odometry_ns: AtomicI64::new(-1),
+            thread_ids: std::array::from_fn(|_| AtomicI32::new(0)),
             imu_to_odometry: Histogram::default(),
             capture_to_correction: Histogram::default(),
         }
@@ -79,5 +83,56 @@ pub fn state_name(code: u8) -> &'static str {
         1 => "TRACKING",
         2 => "DEGRADED",
         _ => "LOST",
+    }
+}
+
+/// The threads in [`Counters::thread_ids`] order.
+pub const THREAD_NAMES: [&str; 4] = ["imu", "depth", "cloud", "link"];
+
+impl Counters {
+    /// Records the calling thread as thread `which` (see [`THREAD_NAMES`]).
+    pub fn register_thread(&self, which: usize) {
+        // SAFETY: gettid has no preconditions.
+        let tid = unsafe { libc::gettid() };
+        self.thread_ids[which].store(tid, Ordering::Relaxed);
+    }
+}
+
+/// CPU time (user + system) a thread of this process has used, seconds; `None` once it has
+/// ended or before it started.
+pub fn thread_cpu_s(tid: i32) -> Option<f64> {
+    if tid <= 0 {
+        return None;
+    }
+    let stat = std::fs::read_to_string(format!("/proc/self/task/{tid}/stat")).ok()?;
+    // Fields after the parenthesised name: state is field 3, utime 14, stime 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(ticks / hz.max(1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_busy_thread_shows_cpu_time() {
+        let c = Counters::default();
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                c.register_thread(2);
+                let start = std::time::Instant::now();
+                let mut x = 0u64;
+                while start.elapsed() < std::time::Duration::from_millis(300) {
+                    x = x.wrapping_add(std::hint::black_box(1));
+                }
+                let used = thread_cpu_s(c.thread_ids[2].load(Ordering::Relaxed)).unwrap();
+                assert!(used > 0.0, "{used} s after spinning ({x})");
+            });
+        });
+        assert_eq!(thread_cpu_s(0), None);
     }
 }

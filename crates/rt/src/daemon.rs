@@ -131,6 +131,7 @@ where
             .spawn_scoped(s, {
                 let p = params.run;
                 move || {
+                    counters.register_thread(0);
                     let place = pin(imu_core, Some(p.imu_fifo_priority));
                     let ended = imu_loop(
                         ImuLoop {
@@ -157,7 +158,10 @@ where
             .spawn_scoped(s, {
                 let slot = slot.clone();
                 let size = params.frame_size;
-                move || depth_loop(depth_source, &slot, &returned_rx, size, stop, counters)
+                move || {
+                    counters.register_thread(1);
+                    depth_loop(depth_source, &slot, &returned_rx, size, stop, counters)
+                }
             })
             .expect("spawn the depth thread");
         let cloud = std::thread::Builder::new()
@@ -167,6 +171,7 @@ where
                 let range = params.depth_range;
                 let pixels = params.frame_size.0 as usize * params.frame_size.1 as usize;
                 move || {
+                    counters.register_thread(2);
                     let place = pin(cloud_core, None);
                     cloud_loop(
                         cloud_side,
@@ -198,6 +203,7 @@ where
                 let fifo = params.run.imu_fifo_priority.saturating_sub(1).max(1);
                 let fifo = (params.run.imu_fifo_priority > 0).then_some(fifo);
                 move || {
+                    counters.register_thread(3);
                     let place = pin(imu_core, fifo);
                     link_loop(link, &lp, &frames, gyro_variance, &link_rx, counters);
                     place

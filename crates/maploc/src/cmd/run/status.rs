@@ -6,7 +6,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use maploc_devices::clock::host_now;
-use maploc_rt::counters::{state_name, Counters};
+use maploc_rt::counters::{state_name, thread_cpu_s, Counters, THREAD_NAMES};
 use maploc_rt::resume::PersistedState;
 use maploc_rt::Ended;
 
@@ -24,6 +24,7 @@ pub(super) fn watch(
     let mut last_line = Instant::now();
     let mut last_file = Instant::now();
     let mut previous = snapshot(counters);
+    let mut cpu_before = thread_cpus(counters);
     while !STOP.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(100));
         if let Some((dir, saved)) = state {
@@ -55,8 +56,20 @@ pub(super) fn watch(
         if dt >= run.status_interval_s {
             let now = snapshot(counters);
             let rate = |i: usize| (now[i] - previous[i]) as f64 / dt;
+            let cpu_now = thread_cpus(counters);
+            let cpu = THREAD_NAMES
+                .iter()
+                .zip(cpu_now.iter().zip(&cpu_before))
+                .map(|(name, (now, before))| match now {
+                    // A thread that started during the interval counts from zero.
+                    Some(t) => format!("{name} {:.0}%", (t - before.unwrap_or(0.0)) / dt * 100.0),
+                    None => format!("{name} -"),
+                })
+                .collect::<Vec<_>>()
+                .join(", ");
+            cpu_before = cpu_now;
             eprintln!(
-                "run: {} | imu {:.0} Hz, depth {:.1} Hz, fixes {:.1} Hz, odometry {:.1} Hz | dropped frames {} | last fix {}",
+                "run: {} | imu {:.0} Hz, depth {:.1} Hz, fixes {:.1} Hz, odometry {:.1} Hz | dropped frames {} | last fix {} | cpu {cpu}",
                 state_name(counters.state.load(Ordering::Relaxed)),
                 rate(0),
                 rate(1),
@@ -69,6 +82,11 @@ pub(super) fn watch(
             last_line = Instant::now();
         }
     }
+}
+
+/// CPU seconds used so far by each daemon thread.
+fn thread_cpus(c: &Counters) -> [Option<f64>; 4] {
+    std::array::from_fn(|i| thread_cpu_s(c.thread_ids[i].load(Ordering::Relaxed)))
 }
 
 fn snapshot(c: &Counters) -> [u64; 5] {
