@@ -215,6 +215,11 @@ fn a_sequence_streams_valid_mavlink_that_matches_replay_and_ends_with_the_summar
         let n: f32 = o.q.iter().map(|v| v * v).sum();
         assert!((n - 1.0).abs() < 1e-5, "unit quaternion: {:?}", o.q);
         assert!(o.pose_covariance[0].is_finite() && o.pose_covariance[0] > 0.0);
+        // The ESKF's velocity covariance, rotated into body FRD, and the gyro's for the rates.
+        for i in [0, 6, 11, 15, 18, 20] {
+            let v = o.velocity_covariance[i];
+            assert!(v.is_finite() && v > 0.0, "velocity covariance [{i}] = {v}");
+        }
     }
     let tracked = s.odometry.iter().filter(|(_, o)| o.quality > 0).count();
     assert!(

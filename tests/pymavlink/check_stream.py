@@ -99,8 +99,9 @@ def main():
                 fail(f"pose_covariance[0] = {c[0]}: a real variance, never 0")
             if not all(math.isfinite(c[i]) and c[i] > 0.0 for i in (0, 6, 11, 15, 18, 20)):
                 fail(f"pose covariance diagonal {[c[i] for i in (0, 6, 11, 15, 18, 20)]}")
-        if not math.isnan(o.velocity_covariance[0]) and o.velocity_covariance[0] <= 0.0:
-            fail("velocity covariance: NaN in element 0 when unknown, never 0")
+        v = o.velocity_covariance
+        if o.quality > 0 and not all(math.isfinite(v[i]) and v[i] > 0.0 for i in (0, 6, 11, 15, 18, 20)):
+            fail(f"velocity covariance diagonal {[v[i] for i in (0, 6, 11, 15, 18, 20)]}")
     span = (odometry[-1].time_usec - odometry[0].time_usec) * 1e-6
     rate = (len(odometry) - 1) / span
     if rate < 45.0:

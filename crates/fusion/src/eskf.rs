@@ -298,6 +298,11 @@ pub fn pose_covariance(f: &Filter) -> Covariance6 {
     j * f.p.fixed_view::<6, 6>(0, 0) * j.transpose()
 }
 
+/// Covariance of the velocity, MAP axes (its error state is in MAP already).
+pub fn velocity_covariance(f: &Filter) -> Matrix3<f64> {
+    f.p.fixed_view::<3, 3>(6, 6).into_owned()
+}
+
 /// Initial covariance from the configured 1-sigmas. `rest_force` is the mean specific force
 /// at rest (IMU axes) and `origin_rot` the origin's MAP_R_IMU that gravity was derived from:
 /// `g = -R f`, so a rotation error `dtheta` of the origin is a gravity error

@@ -7,7 +7,7 @@
 //!   [`CovarianceMatching`];
 //! - [`StateMachine`]: TRACKING / DEGRADED / LOST.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
 use maploc_geom::{Covariance6, ImuRecord, MonoTime, Pose};
@@ -145,6 +145,7 @@ impl ImuSide {
                 th.pose(),
                 th.velocity(),
                 self.thesis_cov,
+                None,
             ),
         }
     }
@@ -163,7 +164,13 @@ impl ImuSide {
     }
 
     fn estimate(&self, f: &Filter) -> PoseEstimate {
-        self.finish(f.x.t, f.x.pose(), f.x.v, eskf::pose_covariance(f))
+        self.finish(
+            f.x.t,
+            f.x.pose(),
+            f.x.v,
+            eskf::pose_covariance(f),
+            Some(eskf::velocity_covariance(f)),
+        )
     }
 
     fn finish(
@@ -172,6 +179,7 @@ impl ImuSide {
         pose: Pose,
         v: Vector3<f64>,
         covariance: Covariance6,
+        velocity_covariance_map: Option<Matrix3<f64>>,
     ) -> PoseEstimate {
         let state = self.tracking.state();
         let mut e = PoseEstimate {
@@ -179,6 +187,7 @@ impl ImuSide {
             t_map_imu: pose,
             velocity_map: v,
             covariance,
+            velocity_covariance_map,
             state,
             quality: 0.0,
         };

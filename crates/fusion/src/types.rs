@@ -46,6 +46,9 @@ pub struct PoseEstimate {
     /// Thesis mode has no covariance model and always reports the configured initial one
     /// (`eskf.initial_sigma_*`): a constant placeholder, not a filter output.
     pub covariance: Covariance6,
+    /// Covariance of `velocity_map`, MAP axes, (m/s)^2; `None` where the estimator has none
+    /// (thesis mode).
+    pub velocity_covariance_map: Option<Matrix3<f64>>,
     pub state: TrackingState,
     /// 0 (lost) ..= 1: min(1, 1 cm / position sigma), halved when DEGRADED.
     pub quality: f64,

@@ -266,7 +266,7 @@ pub(crate) fn link_loop(
                     velocity_map: m.estimate.velocity_map,
                     angular_rate_imu: m.angular_rate_imu,
                     covariance: m.estimate.covariance,
-                    velocity_covariance_map: None,
+                    velocity_covariance_map: m.estimate.velocity_covariance_map,
                     angular_rate_variance: gyro_variance,
                     state: m.state,
                     reset_counter: m.reset_counter,

@@ -217,6 +217,7 @@ mod tests {
                 t_map_imu: Pose::identity(),
                 velocity_map: Vector3::zeros(),
                 covariance: Covariance6::identity(),
+                velocity_covariance_map: None,
                 state,
                 quality: 1.0,
             }));
