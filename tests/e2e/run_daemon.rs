@@ -476,6 +476,43 @@ fn a_restart_resumes_from_the_saved_state_without_a_rest_recording() {
 }
 
 #[test]
+fn with_a_signing_key_the_stream_is_signed() {
+    let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    simulate(dir.path(), &["--duration", "1"]);
+    let key = dir.path().join("mavlink.key");
+    std::fs::write(&key, "5a".repeat(32)).unwrap();
+    let config = dir.path().join("config.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[mavlink]\nsigning_key_file = {:?}\n",
+            key.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let source = format!("sequence:{}", dir.path().display());
+    let args = ["--source", &source, "--config", config.to_str().unwrap()];
+    let mut child = spawn_run(&args, socket.local_addr().unwrap());
+    socket
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let mut buf = [0u8; 512];
+    let (n, _) = socket.recv_from(&mut buf).expect("a datagram");
+    let _ = child.kill();
+    let _ = child.wait();
+    let signing =
+        mavlink::SigningData::from_config(mavlink::SigningConfig::new([0x5a; 32], 0, false, false));
+    let verified = MavlinkReader::new(&buf[..n])
+        .read_message_signed::<MavMessage>(MavlinkVersion::V2, Some(&signing));
+    assert!(
+        verified.is_ok(),
+        "signed with the configured key: {verified:?}"
+    );
+}
+
+#[test]
 fn bad_arguments_are_one_clear_line() {
     for (args, says) in [
         (

@@ -62,6 +62,11 @@ pub struct LinkParams {
     /// coordinates into body coordinates. Identity: the IMU at the body origin, aligned.
     pub t_body_imu: Extrinsic,
     pub gps_origin: Option<GpsOrigin>,
+    /// MAVLink 2 signing: a file holding the 32-byte key (64 hex digits, or the raw bytes), as
+    /// set on the autopilot with SETUP_SIGNING. PX4 with a key rejects unsigned messages.
+    pub signing_key_file: Option<std::path::PathBuf>,
+    /// The signing link id of our stream.
+    pub signing_link_id: u8,
 }
 
 impl Default for LinkParams {
@@ -80,6 +85,8 @@ impl Default for LinkParams {
                 translation_m: [0.0; 3],
             },
             gps_origin: None,
+            signing_key_file: None,
+            signing_link_id: 0,
         }
     }
 }
@@ -130,6 +137,31 @@ impl LinkParams {
     }
 }
 
+/// Reads a signing key: 64 hex digits (whitespace around them ignored) or exactly 32 bytes.
+/// The error names the file but never shows its content.
+pub fn read_signing_key(path: &std::path::Path) -> Result<[u8; 32], String> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| format!("[mavlink] signing_key_file {}: {e}", path.display()))?;
+    let text = String::from_utf8_lossy(&bytes);
+    let hex = text.trim();
+    let mut key = [0u8; 32];
+    if hex.len() == 64 && hex.bytes().all(|b| b.is_ascii_hexdigit()) {
+        for (i, k) in key.iter_mut().enumerate() {
+            *k = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).expect("checked hex digits");
+        }
+        return Ok(key);
+    }
+    if bytes.len() == 32 {
+        key.copy_from_slice(&bytes);
+        return Ok(key);
+    }
+    Err(format!(
+        "[mavlink] signing_key_file {}: expected 64 hex digits or 32 raw bytes ({} bytes found)",
+        path.display(),
+        bytes.len()
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -174,5 +206,29 @@ mod tests {
             let e = p.validate().unwrap_err();
             assert!(e.contains(key), "{e} lacks {key}");
         }
+    }
+
+    #[test]
+    fn signing_keys_read_as_hex_or_raw_and_a_bad_file_is_named_without_its_content() {
+        let dir = std::env::temp_dir().join(format!("maploc-key-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let hex = dir.join("hex");
+        std::fs::write(&hex, format!("{}\n", "0a".repeat(32))).unwrap();
+        assert_eq!(read_signing_key(&hex), Ok([10u8; 32]));
+        let raw = dir.join("raw");
+        std::fs::write(&raw, [7u8; 32]).unwrap();
+        assert_eq!(read_signing_key(&raw), Ok([7u8; 32]));
+        let bad = dir.join("bad");
+        std::fs::write(&bad, "secret-passphrase").unwrap();
+        let e = read_signing_key(&bad).unwrap_err();
+        assert!(e.contains("bad") && e.contains("64 hex digits"), "{e}");
+        assert!(
+            !e.contains("secret"),
+            "the key never appears in messages: {e}"
+        );
+        assert!(read_signing_key(&dir.join("missing"))
+            .unwrap_err()
+            .contains("missing"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

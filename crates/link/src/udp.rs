@@ -6,7 +6,7 @@ use std::io::{self, ErrorKind};
 use std::net::{SocketAddr, UdpSocket};
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
+use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, SigningConfig, SigningData};
 
 use crate::incoming::{respond, Address, Response};
 
@@ -39,6 +39,7 @@ pub struct UdpLink {
     sequence: u8,
     frame: [u8; FRAME_MAX],
     datagram: [u8; 2048],
+    signing: Option<SigningData>,
     pub counters: LinkCounters,
 }
 
@@ -60,8 +61,17 @@ impl UdpLink {
             sequence: 0,
             frame: [0; FRAME_MAX],
             datagram: [0; 2048],
+            signing: None,
             counters: LinkCounters::default(),
         })
+    }
+
+    /// Signs every message sent from now on with `key` (MAVLink 2 signing, `link_id` our
+    /// stream's); incoming messages are still accepted unsigned.
+    pub fn sign_with(&mut self, key: [u8; 32], link_id: u8) {
+        self.signing = Some(SigningData::from_config(SigningConfig::new(
+            key, link_id, true, true,
+        )));
     }
 
     pub fn local_addr(&self) -> io::Result<SocketAddr> {
@@ -86,7 +96,7 @@ impl UdpLink {
         };
         self.sequence = self.sequence.wrapping_add(1);
         let mut out: &mut [u8] = &mut self.frame;
-        let len = match mavlink::write_v2_msg(&mut out, header, msg) {
+        let len = match mavlink::write_v2_msg_signed(&mut out, header, msg, self.signing.as_ref()) {
             Ok(n) => n,
             Err(_) => {
                 self.counters.send_failures += 1;

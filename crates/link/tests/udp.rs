@@ -142,3 +142,23 @@ proptest! {
         prop_assert!(c.malformed_in + c.ignored_in + c.replies >= 1);
     }
 }
+
+#[test]
+fn a_signing_link_sends_frames_that_verify_with_its_key_and_not_with_another() {
+    let (peer, mut link) = pair();
+    link.sign_with([42u8; 32], 3);
+    link.send(&messages::heartbeat(LinkState::Tracking));
+    let mut buf = [0u8; 512];
+    let (n, _) = peer.recv_from(&mut buf).unwrap();
+    let bytes = &buf[..n];
+    assert_eq!(bytes[2] & 0x01, 0x01, "incompat flag: signed");
+    let verify = |key: [u8; 32]| {
+        let signing =
+            mavlink::SigningData::from_config(mavlink::SigningConfig::new(key, 0, false, false));
+        MavlinkReader::new(bytes)
+            .read_message_signed::<MavMessage>(MavlinkVersion::V2, Some(&signing))
+            .map(|(_, m)| m)
+    };
+    assert!(matches!(verify([42u8; 32]), Ok(MavMessage::HEARTBEAT(_))));
+    assert!(verify([43u8; 32]).is_err(), "a wrong key is rejected");
+}

@@ -295,7 +295,7 @@ impl Daemon {
             q.k,
             frames.map_tilt_deg()
         );
-        let link = UdpLink::open(
+        let mut link = UdpLink::open(
             cfg.mavlink.bind,
             cfg.mavlink.target,
             Address {
@@ -305,6 +305,15 @@ impl Daemon {
             cfg.mavlink.latch_system_id,
         )
         .with_context(|| format!("opening the MAVLink socket on {}", cfg.mavlink.bind))?;
+        if let Some(path) = &cfg.mavlink.signing_key_file {
+            let key = maploc_link::params::read_signing_key(path).map_err(anyhow::Error::msg)?;
+            link.sign_with(key, cfg.mavlink.signing_link_id);
+            println!(
+                "run: MAVLink 2 signing on (key from {}, link id {})",
+                path.display(),
+                cfg.mavlink.signing_link_id
+            );
+        }
         println!(
             "run: MAVLink 2 to {} from {}",
             cfg.mavlink.target,
