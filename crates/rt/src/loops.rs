@@ -11,6 +11,7 @@ use maploc_cloud::projection::{project_depth, DepthRange};
 use maploc_devices::clock::host_now;
 use maploc_devices::{DepthSource, FramePool, ImuSource, SourceError};
 use maploc_fusion::cloud_side::CloudSide;
+use maploc_fusion::driver::{next_event, Next};
 use maploc_fusion::{
     Correction, FrameFilter, ImuSide, PoseEstimate, Registrar, TrackingState, Verdict,
 };
@@ -63,34 +64,87 @@ pub(crate) fn link_state(had_fix: bool, s: TrackingState) -> LinkState {
     }
 }
 
-pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &Counters) -> Ended {
-    let mut had_fix = false;
-    let mut reset = ResetCounter::default();
-    let mut n: u64 = 0;
-    while !stop.load(Ordering::Relaxed) {
-        while let Ok(correction) = l.corrections.try_recv() {
-            let outcome = l.side.apply_correction(&correction);
-            c.capture_to_correction
-                .record(host_now().0 - correction.t_capture.0);
-            match outcome.verdict {
-                Verdict::Rejected(_) => {
-                    c.fixes_rejected.fetch_add(1, Ordering::Relaxed);
+/// What the IMU thread has received and not yet acted on.
+struct Pending {
+    /// A correction, with the host time it arrived (when it is "due", live).
+    correction: Option<(MonoTime, Correction)>,
+    /// A prediction request: its id and the frame's capture time.
+    request: Option<(u64, MonoTime)>,
+}
+
+/// Applies what is due before time `t` in the order of events replay uses
+/// (`maploc_fusion::driver::next_event`): a correction once it has arrived before `t` (never
+/// ahead of a frame captured earlier that still waits for its prediction), a prediction once
+/// `t` has reached the frame's capture time.
+fn handle_due(
+    l: &mut ImuLoop<impl ImuSource>,
+    p: &mut Pending,
+    t: MonoTime,
+    first_sample: bool,
+    fixes: &mut FixBook,
+    c: &Counters,
+) {
+    loop {
+        if p.correction.is_none() {
+            p.correction = l.corrections.try_recv().ok().map(|x| (host_now(), x));
+        }
+        if p.request.is_none() {
+            p.request = l.requests.try_recv().ok();
+        }
+        let due = p.correction.as_ref().map(|(arrived, _)| *arrived);
+        let capture = p.request.map(|(_, t)| t);
+        match next_event(due, capture, t, first_sample) {
+            Next::Apply => {
+                let (_, correction) = p.correction.take().expect("Apply only when one is due");
+                fixes.apply(&mut l.side, &correction, c);
+            }
+            Next::Start => {
+                let (id, capture) = p.request.take().expect("Start only with a request");
+                let _ = l.replies.try_send((id, l.side.estimate_at(capture)));
+            }
+            Next::Sample => return,
+        }
+    }
+}
+
+/// The verdicts so far: whether any fix was accepted, and the reset counter.
+#[derive(Default)]
+struct FixBook {
+    had_fix: bool,
+    reset: ResetCounter,
+}
+
+impl FixBook {
+    fn apply(&mut self, side: &mut ImuSide, correction: &Correction, c: &Counters) {
+        let outcome = side.apply_correction(correction);
+        c.capture_to_correction
+            .record(host_now().0 - correction.t_capture.0);
+        match outcome.verdict {
+            Verdict::Rejected(_) => {
+                c.fixes_rejected.fetch_add(1, Ordering::Relaxed);
+            }
+            v => {
+                if v == Verdict::Reacquired && self.had_fix {
+                    // The estimate jumped: the autopilot must reset its EV fusion.
+                    self.reset.bump();
+                    c.reacquisitions.fetch_add(1, Ordering::Relaxed);
                 }
-                v => {
-                    if v == Verdict::Reacquired && had_fix {
-                        // The estimate jumped: the autopilot must reset its EV fusion.
-                        reset.bump();
-                        c.reacquisitions.fetch_add(1, Ordering::Relaxed);
-                    }
-                    had_fix = true;
-                    c.fixes_accepted.fetch_add(1, Ordering::Relaxed);
-                    c.last_fix_ns.store(host_now().0, Ordering::Relaxed);
-                }
+                self.had_fix = true;
+                c.fixes_accepted.fetch_add(1, Ordering::Relaxed);
+                c.last_fix_ns.store(host_now().0, Ordering::Relaxed);
             }
         }
-        if let Ok((id, t)) = l.requests.try_recv() {
-            let _ = l.replies.try_send((id, l.side.estimate_at(t)));
-        }
+    }
+}
+
+pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &Counters) -> Ended {
+    let mut fixes = FixBook::default();
+    let mut pending = Pending {
+        correction: None,
+        request: None,
+    };
+    let mut n: u64 = 0;
+    while !stop.load(Ordering::Relaxed) {
         let sample = match l.source.next_sample(IMU_WAIT) {
             Ok(s) => s,
             Err(SourceError::Ended { .. }) => {
@@ -98,10 +152,13 @@ pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &C
                 return Ended::SourceEnded;
             }
             Err(_) => {
+                // No sample (the IMU is away): what is due by now still gets done.
                 c.imu_timeouts.fetch_add(1, Ordering::Relaxed);
+                handle_due(&mut l, &mut pending, host_now(), n == 0, &mut fixes, c);
                 continue;
             }
         };
+        handle_due(&mut l, &mut pending, sample.t, n == 0, &mut fixes, c);
         let orientation = l.madgwick.update(&sample);
         let estimate = l.side.on_imu(&ImuRecord {
             sample,
@@ -109,7 +166,7 @@ pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &C
         });
         n += 1;
         c.imu_samples.fetch_add(1, Ordering::Relaxed);
-        let state = link_state(had_fix, estimate.state);
+        let state = link_state(fixes.had_fix, estimate.state);
         c.state.store(state_code(state), Ordering::Relaxed);
         if let Some(persist) = l
             .persist
@@ -137,7 +194,7 @@ pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &C
                 estimate,
                 angular_rate_imu: sample.gyro - bias,
                 state,
-                reset_counter: reset.0,
+                reset_counter: fixes.reset.0,
             };
             if l.to_link.try_send(out).is_err() {
                 c.estimates_to_link_dropped.fetch_add(1, Ordering::Relaxed);
