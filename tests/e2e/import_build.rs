@@ -479,34 +479,29 @@ fn map_build_and_import_errors_name_what_is_wrong() {
     ]));
     assert!(e.contains("--voxel 0"), "{e}");
     // A sequence whose frames the trajectory does not cover.
+    let build_with_trajectory = |trajectory: &std::path::Path| {
+        stderr_failed(&maploc(&[
+            "map",
+            "build",
+            path(&tmp.path().join("m.pcd")),
+            "--sequence",
+            path(&tmp.path().join("sequence_1")),
+            "--trajectory",
+            path(trajectory),
+        ]))
+    };
     let cfg = maploc_sim::SimConfig::small(maploc_sim::TrajectoryKind::Figure8, 0.5);
     let sim = maploc_sim::simulate(&cfg).unwrap();
     maploc_formats::sequence::write_sequence(tmp.path(), 1, &sim.sequence).unwrap();
     let late = tmp.path().join("late.txt");
     std::fs::write(&late, "100 0 0 0 0 0 0 1\n101 0 0 0 0 0 0 1\n").unwrap();
-    let e = stderr_failed(&maploc(&[
-        "map",
-        "build",
-        path(&tmp.path().join("m.pcd")),
-        "--sequence",
-        path(&tmp.path().join("sequence_1")),
-        "--trajectory",
-        path(&late),
-    ]));
+    let e = build_with_trajectory(&late);
     assert!(
         e.contains("late.txt") && e.contains("none of the sequence's"),
         "{e}"
     );
     std::fs::write(&late, "100 0 0 0 0 0 0\n").unwrap();
-    let e = stderr_failed(&maploc(&[
-        "map",
-        "build",
-        path(&tmp.path().join("m.pcd")),
-        "--sequence",
-        path(&tmp.path().join("sequence_1")),
-        "--trajectory",
-        path(&late),
-    ]));
+    let e = build_with_trajectory(&late);
     assert!(e.contains("late.txt:1"), "{e}");
 }
 
