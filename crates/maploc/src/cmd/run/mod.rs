@@ -219,15 +219,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let imu_rate_hz = (imu.len() - 1) as f64 / span;
     let depth = depth_frames_of(&rec.seq).map_err(|e| anyhow::anyhow!("{}: {e}", rec.name))?;
     let frame_size = depth.first().map_or((640, 480), |f| (f.width, f.height));
-    let daemon = Daemon::start(
-        &args,
-        &cfg,
-        &params,
-        &rec.seq,
-        &rec.map,
-        imu_rate_hz,
-        frame_size,
-    )?;
+    let daemon = Daemon::start(&cfg, &params, &rec.seq, &rec.map, imu_rate_hz, frame_size)?;
     let t0 = imu[0]
         .sample
         .t
@@ -256,7 +248,6 @@ impl Daemon {
     /// Indexes the map, sets the localizer up from `seq` (origin, rest recording) and opens
     /// the MAVLink socket; logs the output frame.
     fn start(
-        args: &RunArgs,
         cfg: &Config,
         params: &maploc_fusion::LocalizerParams,
         seq: &Sequence,
@@ -264,7 +255,6 @@ impl Daemon {
         imu_rate_hz: f64,
         frame_size: (u32, u32),
     ) -> anyhow::Result<Daemon> {
-        let _ = args;
         let engines = EngineParams {
             frame: cfg.frame.chain.clone(),
             ..EngineParams::default()
@@ -482,7 +472,6 @@ mod devices {
         let imu_rate_hz = 1000.0 / f64::from(cfg.devices.phidget.data_interval_ms);
         let mode = &cfg.devices.xtion.mode;
         let daemon = Daemon::start(
-            args,
             cfg,
             params,
             &seq,
