@@ -152,6 +152,40 @@ fn r_flu_frd() -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0))
 }
 
+/// The largest position (cm) and rotation (deg) difference of the tracked ODOMETRY, turned
+/// back into MAP, from replay's trajectory at the same stamps; and how many were compared.
+fn worst_against_replay(s: &Stream, stdout: &str, dir: &Path) -> (f64, f64, usize) {
+    let (q_map_local, host0, rec0) = start_lines(stdout);
+    let replay = replay_trajectory(dir, &dir.join("replay"));
+    let (mut worst_cm, mut worst_deg, mut compared) = (0.0f64, 0.0f64, 0);
+    for (_, o) in s.odometry.iter().filter(|(_, o)| o.quality > 0) {
+        let t = (o.time_usec as i64 * 1_000 - host0 + rec0) as f64 * 1e-9;
+        let k = replay.partition_point(|r| r.0 < t - 1e-4);
+        let Some((tr, p, q)) = replay.get(k) else {
+            continue;
+        };
+        if (tr - t).abs() > 1e-4 {
+            continue;
+        }
+        let p_local = Vector3::new(o.x, o.y, o.z).cast::<f64>();
+        let p_map = q_map_local * p_local;
+        worst_cm = worst_cm.max((p_map - p).norm() * 100.0);
+        let q_local_frd = UnitQuaternion::from_quaternion(Quaternion::new(
+            o.q[0] as f64,
+            o.q[1] as f64,
+            o.q[2] as f64,
+            o.q[3] as f64,
+        ));
+        let r_map_imu = q_map_local.to_rotation_matrix().into_inner()
+            * q_local_frd.to_rotation_matrix().into_inner()
+            * r_flu_frd();
+        let q_map_imu = UnitQuaternion::from_matrix(&r_map_imu);
+        worst_deg = worst_deg.max(q_map_imu.angle_to(q).to_degrees());
+        compared += 1;
+    }
+    (worst_cm, worst_deg, compared)
+}
+
 #[test]
 fn a_sequence_streams_valid_mavlink_that_matches_replay_and_ends_with_the_summary() {
     let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
@@ -228,34 +262,7 @@ fn a_sequence_streams_valid_mavlink_that_matches_replay_and_ends_with_the_summar
     );
 
     // Back to MAP: within 1 cm / 0.2 deg of replay at the same stamps.
-    let (q_map_local, host0, rec0) = start_lines(&stdout);
-    let replay = replay_trajectory(dir.path(), &dir.path().join("replay"));
-    let (mut worst_cm, mut worst_deg, mut compared) = (0.0f64, 0.0f64, 0);
-    for (_, o) in s.odometry.iter().filter(|(_, o)| o.quality > 0) {
-        let t = (o.time_usec as i64 * 1_000 - host0 + rec0) as f64 * 1e-9;
-        let k = replay.partition_point(|r| r.0 < t - 1e-4);
-        let Some((tr, p, q)) = replay.get(k) else {
-            continue;
-        };
-        if (tr - t).abs() > 1e-4 {
-            continue;
-        }
-        let p_local = Vector3::new(o.x, o.y, o.z).cast::<f64>();
-        let p_map = q_map_local * p_local;
-        worst_cm = worst_cm.max((p_map - p).norm() * 100.0);
-        let q_local_frd = UnitQuaternion::from_quaternion(Quaternion::new(
-            o.q[0] as f64,
-            o.q[1] as f64,
-            o.q[2] as f64,
-            o.q[3] as f64,
-        ));
-        let r_map_imu = q_map_local.to_rotation_matrix().into_inner()
-            * q_local_frd.to_rotation_matrix().into_inner()
-            * r_flu_frd();
-        let q_map_imu = UnitQuaternion::from_matrix(&r_map_imu);
-        worst_deg = worst_deg.max(q_map_imu.angle_to(q).to_degrees());
-        compared += 1;
-    }
+    let (worst_cm, worst_deg, compared) = worst_against_replay(&s, &stdout, dir.path());
     assert!(
         compared * 10 >= tracked * 9,
         "{compared} of {tracked} matched a replay stamp"
@@ -513,7 +520,73 @@ fn with_a_signing_key_the_stream_is_signed() {
 }
 
 #[test]
+fn a_phidget_trace_as_the_imu_streams_the_poses_replay_computes() {
+    let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("imu.trace");
+    simulate(
+        dir.path(),
+        &[
+            "--duration",
+            "3",
+            "--phidget-trace",
+            trace.to_str().unwrap(),
+        ],
+    );
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let source = format!("sequence:{}", dir.path().display());
+    let imu = format!("trace:{}", trace.display());
+    let mut child = spawn_run(
+        &["--source", &source, "--imu-source", &imu],
+        socket.local_addr().unwrap(),
+    );
+    let (s, out) = collect(&mut child, &socket, Duration::from_secs(60), |_, _| {});
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("(firmware 505), 751 samples at 250.0 Hz, 0 lost"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("run summary: the recording ended"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("imu samples 751 "),
+        "every trace sample read: {stdout}"
+    );
+    assert_eq!(s.undecodable, 0);
+    let span = s.span_s();
+    assert!(span > 2.5, "{span} s of stream");
+    let rate = (s.odometry.len() - 1) as f64 / span;
+    assert!(rate >= 45.0, "{rate} ODOMETRY per second");
+    // Decoded from float32 reports on the sequence's own stamps: the poses replay computes
+    // from the sequence's IMU file.
+    let tracked = s.odometry.iter().filter(|(_, o)| o.quality > 0).count();
+    let (worst_cm, worst_deg, compared) = worst_against_replay(&s, &stdout, dir.path());
+    assert!(
+        compared * 10 >= tracked * 9 && tracked * 10 >= s.odometry.len() * 8,
+        "{compared} of {tracked} tracked of {} matched a replay stamp",
+        s.odometry.len()
+    );
+    eprintln!(
+        "trace IMU: {compared} poses, worst {worst_cm:.3} cm / {worst_deg:.4} deg from replay"
+    );
+    assert!(worst_cm <= 1.0, "position {worst_cm:.3} cm from replay");
+    assert!(worst_deg <= 0.2, "rotation {worst_deg:.3} deg from replay");
+}
+
+#[test]
 fn bad_arguments_are_one_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("imu.trace");
+    std::fs::write(
+        &trace,
+        "# a report with a stray character\n0 attach release=0x0505 serial=- in=57 out=25\n5 in 0x00\n",
+    )
+    .unwrap();
+    let garbled = format!("trace:{}", trace.display());
     for (args, says) in [
         (
             &["run", "--source", "nowhere"][..],
@@ -531,11 +604,30 @@ fn bad_arguments_are_one_clear_line() {
             &["run", "--source", "devices"][..],
             "built without the device features",
         ),
+        (
+            &["run", "--source", "sim", "--imu-source", "imu.trace"][..],
+            "--imu-source imu.trace: expected trace:FILE",
+        ),
+        (
+            &[
+                "run",
+                "--source",
+                "sim",
+                "--imu-source",
+                "trace:/nonexistent/imu.trace",
+            ][..],
+            "--imu-source trace:/nonexistent/imu.trace: /nonexistent/imu.trace: cannot read",
+        ),
+        (
+            &["run", "--source", "sim", "--imu-source", garbled.as_str()][..],
+            "imu.trace line 3: bad hex",
+        ),
     ] {
         let o = maploc(args);
         assert!(!o.status.success(), "{args:?}");
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(e.contains(says), "{args:?}: {e}");
         assert!(!e.contains("panicked"), "{e}");
+        assert_eq!(e.trim_end().lines().count(), 1, "one line: {e}");
     }
 }

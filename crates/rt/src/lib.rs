@@ -3,7 +3,7 @@
 //! sources made from recordings and the simulator, so the whole daemon runs without hardware.
 //!
 //! [`daemon`] starts the threads (their loops are in `loops`), [`counters`] what they count, [`slot`] the frame hand-off, [`affinity`]
-//! the pinning and SCHED_FIFO (`[run]`), [`paced`] the real-time sources.
+//! the pinning and SCHED_FIFO (`[run]`), [`paced`] the real-time sources, [`paced_trace`] a Phidget trace as one.
 
 pub mod affinity;
 pub mod counters;
@@ -11,6 +11,7 @@ pub mod daemon;
 pub mod latency;
 mod loops;
 pub mod paced;
+pub mod paced_trace;
 pub mod resume;
 pub mod slot;
 

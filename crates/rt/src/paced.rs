@@ -44,8 +44,14 @@ impl Pacer {
         MonoTime(self.start.0 + ((t.0 - self.t0.0) as f64 / self.speed).round() as i64)
     }
 
+    /// Now on the stamps' scale: the stamp of the recording time being released now.
+    pub fn stamp_now(&self) -> MonoTime {
+        let since = (host_now().0 - self.start.0) as f64 * self.speed;
+        MonoTime(self.start.0 + since.round() as i64)
+    }
+
     /// Sleeps until `t` is released, at most `timeout`; true when it is.
-    fn wait(&self, t: MonoTime, timeout: Duration) -> bool {
+    pub(crate) fn wait(&self, t: MonoTime, timeout: Duration) -> bool {
         let left = self.release(t).0 - host_now().0;
         if left <= 0 {
             return true;

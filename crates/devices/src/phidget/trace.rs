@@ -19,6 +19,8 @@ use std::time::Duration;
 
 use maploc_geom::MonoTime;
 
+use super::driver::PhidgetConfig;
+use super::protocol::{Command, PrecisionMode};
 use super::transport::{HidDeviceInfo, HidTransport, ReadOutcome, TransportError};
 
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -44,8 +46,9 @@ pub struct Trace {
     pub lines: Vec<TraceLine>,
 }
 
+/// Names the file and, for a parse error, the line (0 = the file as a whole).
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{name} line {line}: {message}")]
+#[error("{name}{}: {message}", if *line > 0 { format!(" line {line}") } else { String::new() })]
 pub struct TraceError {
     pub name: String,
     pub line: usize,
@@ -181,6 +184,41 @@ impl Trace {
             message: format!("cannot read: {e}"),
         })?;
         Trace::parse(&text, &name)
+    }
+
+    /// `base` as the driver that recorded this trace was configured: the precision mode and
+    /// gyro zeroing are read from the OUT reports of its first session (replay checks every
+    /// write strictly, so replaying with other settings could only fail). The rest (interval,
+    /// mounting) leaves no trace in the handshake and stays as given.
+    pub fn recorded_config(&self, base: &PhidgetConfig) -> PhidgetConfig {
+        let mut cfg = base.clone();
+        let mut session = self
+            .lines
+            .iter()
+            .skip_while(|l| !matches!(l.event, TraceEvent::Attach(_)));
+        let Some(TraceEvent::Attach(info)) = session.next().map(|l| &l.event) else {
+            return cfg;
+        };
+        let outs: Vec<&Vec<u8>> = session
+            .take_while(|l| matches!(l.event, TraceEvent::Out(_)))
+            .filter_map(|l| match &l.event {
+                TraceEvent::Out(b) => Some(b),
+                _ => None,
+            })
+            .collect();
+        let sent = |c: Command| outs.contains(&&c.encode(info.out_len));
+        cfg.zero_gyro = sent(Command::ZeroGyro);
+        if let Some(p) = [
+            PrecisionMode::Hybrid,
+            PrecisionMode::High,
+            PrecisionMode::Low,
+        ]
+        .into_iter()
+        .find(|p| sent(Command::SetPrecision(*p)))
+        {
+            cfg.precision = p;
+        }
+        cfg
     }
 
     pub fn push(&mut self, t: MonoTime, event: TraceEvent) {
@@ -497,5 +535,42 @@ mod tests {
             Err(TransportError::Disconnected(_))
         ));
         assert!(matches!(tr.open(), Err(TransportError::NotFound(m)) if m.contains("06c2:0033")));
+    }
+
+    #[test]
+    fn the_recorded_configuration_is_read_from_the_first_handshake() {
+        let base = PhidgetConfig {
+            data_interval_ms: 8,
+            ..PhidgetConfig::default()
+        };
+        // TEXT: precision hybrid (02 00), no gyro zeroing.
+        let t = Trace::parse(TEXT, "hs").unwrap();
+        let c = t.recorded_config(&base);
+        assert!(!c.zero_gyro);
+        assert_eq!(c.precision, PrecisionMode::Hybrid);
+        assert_eq!(
+            c.data_interval_ms, 8,
+            "what the handshake does not say is kept"
+        );
+        let high = "1 attach release=0x0402 serial=- in=40 out=8\n\
+            2 out 0201000000000000\n\
+            3 out 0300000000000000\n\
+            9 in 00\n";
+        let c = Trace::parse(high, "h")
+            .unwrap()
+            .recorded_config(&PhidgetConfig {
+                zero_gyro: false,
+                ..base
+            });
+        assert!(c.zero_gyro);
+        assert_eq!(c.precision, PrecisionMode::High);
+    }
+
+    #[test]
+    fn an_unreadable_file_is_named_without_a_line() {
+        let e = Trace::load(Path::new("/nonexistent/x.trace"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("/nonexistent/x.trace: cannot read"), "{e}");
     }
 }

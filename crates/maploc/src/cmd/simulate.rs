@@ -88,6 +88,10 @@ pub struct SimulateArgs {
     /// Frames as ascii PCD instead of binary_compressed.
     #[arg(long)]
     pub ascii: bool,
+    /// Also write the IMU as the HID trace a PhidgetSpatial 1044_1 would have sent (the
+    /// format of tests/traces/), for `maploc run --imu-source trace:FILE`.
+    #[arg(long, value_name = "FILE")]
+    pub phidget_trace: Option<PathBuf>,
 }
 
 fn parse_resolution(s: &str) -> anyhow::Result<(u32, u32)> {
@@ -195,6 +199,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     .context("simulating")?;
     render.finish();
     write_output(&args.out_dir, args.sequence, &out, args.ascii)?;
+    if let Some(path) = &args.phidget_trace {
+        write_phidget_trace(path, &out.sequence)?;
+    }
     eprintln!(
         "wrote {} frames, {} IMU samples, {} map points to {}",
         out.sequence.frames.len(),
@@ -202,6 +209,48 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         out.map.len(),
         args.out_dir.display()
     );
+    Ok(())
+}
+
+/// The sequence's IMU as a 1044_1 (float reports) would have streamed it: attach, the
+/// precision command, no gyro zeroing (the flight starts at once), each report 1 ms after
+/// its sample.
+fn write_phidget_trace(path: &Path, seq: &maploc_geom::Sequence) -> anyhow::Result<()> {
+    use maploc_devices::phidget::tracegen::{append_session, SimDevice};
+    use maploc_devices::phidget::{HidDeviceInfo, PhidgetConfig, Trace};
+    let name = path.display().to_string();
+    let samples: Vec<maploc_geom::ImuSample> = seq.imu.iter().map(|r| r.sample).collect();
+    let Some(first) = samples.first() else {
+        bail!("no IMU samples to write to {name}");
+    };
+    let device = SimDevice {
+        info: HidDeviceInfo {
+            release: 0x0505,
+            serial: Some("sim".into()),
+            in_len: 57,
+            out_len: 25,
+            path: name.clone(),
+        },
+        counter_start_ms: 0,
+        latency_ns: 1_000_000,
+        mag_every_other: false,
+    };
+    let cfg = PhidgetConfig {
+        zero_gyro: false,
+        ..PhidgetConfig::default()
+    };
+    let mut trace = Trace {
+        name: name.clone(),
+        lines: Vec::new(),
+    };
+    append_session(&mut trace, first.t, &device, &cfg, &samples).map_err(anyhow::Error::msg)?;
+    let text = format!(
+        "# The simulated IMU as a PhidgetSpatial 1044_1 (bcdDevice 0x0505) trace, written by\n\
+         # maploc simulate --phidget-trace (maploc_devices::phidget::tracegen).\n{}",
+        trace.to_text()
+    );
+    std::fs::write(path, text).with_context(|| format!("writing the IMU trace {name}"))?;
+    eprintln!("wrote {} IMU reports to {name}", samples.len());
     Ok(())
 }
 
@@ -324,6 +373,7 @@ mod tests {
             map_points: None,
             ghosting: false,
             ascii: false,
+            phidget_trace: None,
         };
         let cfg = config(&args).unwrap();
         let out = maploc_sim::simulate(&cfg).unwrap();

@@ -20,6 +20,7 @@ use crate::cmd::replay::localizer_params;
 use crate::cmd::simulate::{SceneArg, SimulateArgs, TrajectoryArg};
 use crate::config::Config;
 
+mod imu_trace;
 mod resume;
 mod status;
 use resume::{resume_from, resume_state, start_at};
@@ -42,6 +43,11 @@ pub struct RunArgs {
     /// and the PhidgetSpatial).
     #[arg(long, default_value = "devices")]
     pub source: String,
+    /// The IMU from elsewhere than `--source`: `trace:FILE`, a recorded PhidgetSpatial HID
+    /// trace (`maploc devices --record-imu`, `maploc simulate --phidget-trace`), decoded by
+    /// the driver and paced like the depth; its first sample falls on the recording's first.
+    #[arg(long, value_name = "trace:FILE")]
+    pub imu_source: Option<String>,
     /// Playback speed of a `sequence:` or `sim` source.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
@@ -156,6 +162,7 @@ fn recording(args: &RunArgs, cfg: &Config) -> anyhow::Result<Recording> {
             map_points: None,
             ghosting: false,
             ascii: false,
+            phidget_trace: None,
         };
         let sc = crate::cmd::simulate::config(&sim_args)?;
         eprintln!(
@@ -196,6 +203,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .map_err(anyhow::Error::msg)?;
     let params = localizer_params(&cfg, None);
     params.validate().context("invalid localizer settings")?;
+    let imu_trace = imu_trace::requested(&args)?;
     if args.source == "devices" {
         return devices::run(&args, &cfg, &params, started);
     }
@@ -216,21 +224,35 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let imu = &rec.seq.imu;
     let span = (imu[imu.len() - 1].sample.t.0 - imu[0].sample.t.0) as f64 * 1e-9;
-    let imu_rate_hz = (imu.len() - 1) as f64 / span;
+    let mut imu_rate_hz = (imu.len() - 1) as f64 / span;
+    let trace = match imu_trace {
+        Some((path, trace)) => Some(imu_trace::plan(&path, trace, &cfg, imu[0].sample.t)?),
+        None => None,
+    };
+    if let Some((_, plan)) = &trace {
+        imu_rate_hz = plan.rate_hz;
+    }
     let depth = depth_frames_of(&rec.seq).map_err(|e| anyhow::anyhow!("{}: {e}", rec.name))?;
     let frame_size = depth.first().map_or((640, 480), |f| (f.width, f.height));
     let daemon = Daemon::start(&cfg, &params, &rec.seq, &rec.map, imu_rate_hz, frame_size)?;
-    let t0 = imu[0]
+    let mut t0 = imu[0]
         .sample
         .t
         .min(rec.seq.frames.first().map_or(imu[0].sample.t, |f| f.t));
+    if let Some((_, plan)) = &trace {
+        t0 = t0.min(plan.first_event);
+    }
     let pacer = Pacer::starting_in(Duration::from_millis(200), t0, args.speed);
     println!(
         "run: clock: recording t = {} ns is host t = {} ns ({}, speed {})",
         t0.0, pacer.start.0, rec.name, args.speed
     );
-    let imu_source = PacedImu::new(&rec.name, imu.iter().map(|r| r.sample).collect(), pacer);
     let depth_source = PacedDepth::new(&rec.name, depth, pacer);
+    if let Some((trace, plan)) = trace {
+        let imu_source = imu_trace::source(trace, &plan, pacer)?;
+        return daemon.serve(&args, &cfg, imu_source, depth_source, started);
+    }
+    let imu_source = PacedImu::new(&rec.name, imu.iter().map(|r| r.sample).collect(), pacer);
     daemon.serve(&args, &cfg, imu_source, depth_source, started)
 }
 
