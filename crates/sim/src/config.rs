@@ -217,8 +217,38 @@ pub struct ImuConfig {
     /// Length of the rest recording before the flight (`imu_calibration.txt`), seconds.
     pub calibration_s: f64,
     pub noise: ImuNoise,
+    /// Scale-factor and axis-misalignment errors of accelerometer and gyro (`None`: ideal
+    /// axes). Applied even with `noise.enabled = false`: they are their own switch.
+    pub axis_errors: Option<ImuAxisErrors>,
     /// The recorder's orientation filter (our Madgwick).
     pub madgwick: MadgwickParams,
+}
+
+/// What an uncalibrated MEMS triad has beyond bias and noise: each sensing axis reads
+/// `(1 + s_i)` times the true value along an axis tilted from the body axis. Drawn once per
+/// run, independently for the accelerometer and the gyro: `|s_i|` uniform in
+/// `[scale_min, scale_max]` with a random sign; each axis tilted by exactly
+/// `misalignment_deg` in a random direction (non-orthogonal axes, as a real triad). The
+/// magnetometer is left ideal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuAxisErrors {
+    /// Smallest scale-factor error, a fraction (0.005 = 0.5 %).
+    pub scale_min: f64,
+    /// Largest scale-factor error, a fraction.
+    pub scale_max: f64,
+    /// Tilt of each sensing axis from its body axis, degrees.
+    pub misalignment_deg: f64,
+}
+
+impl Default for ImuAxisErrors {
+    fn default() -> Self {
+        ImuAxisErrors {
+            scale_min: 0.005,
+            scale_max: 0.02,
+            misalignment_deg: 0.5,
+        }
+    }
 }
 
 impl Default for ImuConfig {
@@ -232,6 +262,7 @@ impl Default for ImuConfig {
             mag_every: 2,
             calibration_s: 2.0,
             noise: ImuNoise::default(),
+            axis_errors: None,
             madgwick: MadgwickParams::default(),
         }
     }
@@ -274,6 +305,109 @@ pub struct MapConfig {
     /// Gaussian noise on each map point along all axes, metres (a fused map is not exact).
     pub noise_m: f64,
     pub ghosting: Option<Ghosting>,
+    /// The map misregistered against the truth (drift between the mapping visit and this one).
+    pub misregistration: Option<Misregistration>,
+}
+
+/// A map made on another visit: every map point (ghosts included) displaced by a smooth
+/// field over the room, `d(p) = t0 + (R0 - I)(p - c) + sum_k a_k sin(n_k . p + phi_k)`
+/// (WORLD, `c` the room's centre): a rigid part (translation `t0`, a small rotation `R0`
+/// about the centre) plus a smooth non-rigid warp of a few low-frequency terms. Directions,
+/// wave vectors and phases are seeded. The magnitudes are set from the range: `|t0|` is
+/// the middle of `[min_m, max_m]`, and the varying part (rotation over the room's half
+/// diagonal, plus the warp) is at most half its width, so `min_m <= |d(p)| <= max_m`
+/// everywhere in the room.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Misregistration {
+    /// Smallest displacement of any point in the room, metres.
+    pub min_m: f64,
+    /// Largest displacement of any point in the room, metres.
+    pub max_m: f64,
+    /// Share of the varying part that is the rigid rotation (the rest is the warp), 0..1.
+    pub rigid_share: f64,
+    /// Wavelength of the warp's terms, metres (longer than the furniture: low frequency).
+    pub wavelength_m: f64,
+    /// Number of warp terms.
+    pub terms: u32,
+}
+
+impl Default for Misregistration {
+    fn default() -> Self {
+        Misregistration {
+            min_m: 0.01,
+            max_m: 0.04,
+            rigid_share: 0.5,
+            wavelength_m: 4.0,
+            terms: 3,
+        }
+    }
+}
+
+/// Objects in the frames that the map lacks (furniture moved in, people, boxes): boxes
+/// standing on the floor, placed where the flight looks and kept clear of it, added until
+/// about `fraction` of the frames' points (mean over the flight, measured on coarse
+/// renderings; none of them below half of it) fall on them, or `max_objects` are placed.
+/// See [`crate::clutter`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Clutter {
+    /// Share of the frames' points on clutter to aim for, 0..0.6.
+    pub fraction: f64,
+    pub max_objects: u32,
+    /// Footprint side range, metres.
+    pub min_size_m: f64,
+    pub max_size_m: f64,
+    /// Height range, metres.
+    pub min_height_m: f64,
+    pub max_height_m: f64,
+}
+
+impl Default for Clutter {
+    fn default() -> Self {
+        Clutter {
+            fraction: 0.15,
+            max_objects: 40,
+            min_size_m: 0.2,
+            max_size_m: 0.45,
+            min_height_m: 0.4,
+            max_height_m: 1.7,
+        }
+    }
+}
+
+/// The extrinsic the configuration states (`SimConfig::t_imu_cam`) is wrong: the true
+/// `T_imu_cam` the frames are rendered with is `t_imu_cam * exp(rot, trans)` (CAM axes,
+/// on the right), `rotation_deg` and `translation_m` in random (seeded) directions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExtrinsicError {
+    pub translation_m: f64,
+    pub rotation_deg: f64,
+}
+
+impl Default for ExtrinsicError {
+    fn default() -> Self {
+        ExtrinsicError {
+            translation_m: 0.015,
+            rotation_deg: 1.0,
+        }
+    }
+}
+
+/// The camera's true stamping delay differs from the configured `camera.time_offset_s`: the
+/// frames are stamped `t + time_offset_s + seconds`, while [`SimConfig::rig`] still undoes
+/// only `time_offset_s`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeOffsetError {
+    pub seconds: f64,
+}
+
+impl Default for TimeOffsetError {
+    fn default() -> Self {
+        TimeOffsetError { seconds: 0.01 }
+    }
 }
 
 impl Default for MapConfig {
@@ -283,6 +417,7 @@ impl Default for MapConfig {
             target_points: None,
             noise_m: 0.002,
             ghosting: None,
+            misregistration: None,
         }
     }
 }
@@ -379,13 +514,20 @@ pub struct SimConfig {
     pub duration_s: f64,
     pub camera: CameraConfig,
     pub imu: ImuConfig,
-    /// `T_imu_cam`: maps CAM (optical) points into IMU (body) coordinates.
+    /// `T_imu_cam`: maps CAM (optical) points into IMU (body) coordinates, as configured;
+    /// also the true one unless `extrinsic_error` is set.
     pub t_imu_cam: Pose,
     pub map: MapConfig,
     /// `None`: MAP = WORLD (level).
     pub map_tilt: Option<MapTilt>,
     pub kidnap: Option<Kidnap>,
     pub origin_error: Option<OriginError>,
+    /// Objects in the frames that the map lacks.
+    pub clutter: Option<Clutter>,
+    /// The true extrinsic differs from `t_imu_cam`.
+    pub extrinsic_error: Option<ExtrinsicError>,
+    /// The true camera delay differs from `camera.time_offset_s`.
+    pub time_offset_error: Option<TimeOffsetError>,
 }
 
 impl Default for SimConfig {
@@ -403,6 +545,9 @@ impl Default for SimConfig {
             map_tilt: None,
             kidnap: None,
             origin_error: None,
+            clutter: None,
+            extrinsic_error: None,
+            time_offset_error: None,
         }
     }
 }
@@ -415,8 +560,9 @@ pub fn default_t_imu_cam() -> Pose {
 }
 
 impl SimConfig {
-    /// The rig a localizer configured right for this simulation uses: the simulated extrinsic,
-    /// and the time offset that undoes the camera's stamping delay.
+    /// The rig a localizer configured for this simulation uses: the configured extrinsic and
+    /// the time offset that undoes the configured camera delay (both the true ones unless
+    /// `extrinsic_error` / `time_offset_error` are set).
     pub fn rig(&self) -> Rig {
         Rig {
             t_imu_cam: Extrinsic::from_pose(&self.t_imu_cam),
@@ -436,6 +582,12 @@ impl SimConfig {
             },
             ..SimConfig::default()
         }
+    }
+
+    /// The camera's true stamping delay, seconds: `camera.time_offset_s` plus any
+    /// `time_offset_error`.
+    pub fn true_camera_delay_s(&self) -> f64 {
+        self.camera.time_offset_s + self.time_offset_error.as_ref().map_or(0.0, |e| e.seconds)
     }
 
     /// `T_map_world` of this configuration.
@@ -563,6 +715,127 @@ impl SimConfig {
                 );
             }
         }
+        if let Some(e) = &i.axis_errors {
+            let ok = e.scale_min.is_finite()
+                && e.scale_max.is_finite()
+                && 0.0 <= e.scale_min
+                && e.scale_min <= e.scale_max
+                && e.scale_max <= 0.2;
+            if !ok {
+                return bad(
+                    "imu.axis_errors.scale_min/scale_max",
+                    format!(
+                        "{}..{} is not an increasing range within 0..0.2 (fractions: 0.01 = 1 %)",
+                        e.scale_min, e.scale_max
+                    ),
+                );
+            }
+            if !(e.misalignment_deg.is_finite() && (0.0..=10.0).contains(&e.misalignment_deg)) {
+                return bad(
+                    "imu.axis_errors.misalignment_deg",
+                    format!("{} is not within 0..10 deg", e.misalignment_deg),
+                );
+            }
+        }
+        if let Some(r) = &m.misregistration {
+            let ok = r.min_m.is_finite()
+                && r.max_m.is_finite()
+                && 0.0 <= r.min_m
+                && r.min_m <= r.max_m
+                && r.max_m <= 0.5;
+            if !ok {
+                return bad(
+                    "map.misregistration.min_m/max_m",
+                    format!(
+                        "{}..{} m is not an increasing range within 0..0.5 m",
+                        r.min_m, r.max_m
+                    ),
+                );
+            }
+            if !(0.0..=1.0).contains(&r.rigid_share) {
+                return bad(
+                    "map.misregistration.rigid_share",
+                    format!("{} is not within 0..1", r.rigid_share),
+                );
+            }
+            if !(r.wavelength_m.is_finite() && r.wavelength_m >= 0.5) {
+                return bad(
+                    "map.misregistration.wavelength_m",
+                    format!(
+                        "{} m is below 0.5 m (the warp is meant to be smooth)",
+                        r.wavelength_m
+                    ),
+                );
+            }
+            if !(1..=16).contains(&r.terms) {
+                return bad(
+                    "map.misregistration.terms",
+                    format!("{} is not within 1..=16", r.terms),
+                );
+            }
+        }
+        if let Some(cl) = &self.clutter {
+            if !(cl.fraction.is_finite() && (0.0..=0.6).contains(&cl.fraction)) {
+                return bad(
+                    "clutter.fraction",
+                    format!("{} is not within 0..0.6", cl.fraction),
+                );
+            }
+            if cl.max_objects > 200 {
+                return bad(
+                    "clutter.max_objects",
+                    format!("{} is above 200", cl.max_objects),
+                );
+            }
+            let sizes = [
+                cl.min_size_m,
+                cl.max_size_m,
+                cl.min_height_m,
+                cl.max_height_m,
+            ];
+            let ok = sizes.iter().all(|v| v.is_finite())
+                && 0.05 <= cl.min_size_m
+                && cl.min_size_m <= cl.max_size_m
+                && cl.max_size_m <= 2.0
+                && 0.05 <= cl.min_height_m
+                && cl.min_height_m <= cl.max_height_m
+                && cl.max_height_m <= 3.0;
+            if !ok {
+                return bad(
+                    "clutter.min/max_size_m/height_m",
+                    "needs 0.05 <= min_size_m <= max_size_m <= 2 and \
+                     0.05 <= min_height_m <= max_height_m <= 3 (metres)"
+                        .into(),
+                );
+            }
+        }
+        if let Some(e) = &self.extrinsic_error {
+            let ok = e.translation_m.is_finite()
+                && (0.0..=0.2).contains(&e.translation_m)
+                && e.rotation_deg.is_finite()
+                && (0.0..=20.0).contains(&e.rotation_deg);
+            if !ok {
+                return bad(
+                    "extrinsic_error",
+                    format!(
+                        "{} m / {} deg is not within 0..0.2 m / 0..20 deg",
+                        e.translation_m, e.rotation_deg
+                    ),
+                );
+            }
+        }
+        if let Some(e) = &self.time_offset_error {
+            let total = self.true_camera_delay_s();
+            if !(e.seconds.is_finite() && e.seconds.abs() <= 0.2 && total.abs() <= 1.0) {
+                return bad(
+                    "time_offset_error.seconds",
+                    format!(
+                        "{} s is not within +-0.2 s (with camera.time_offset_s, within +-1 s)",
+                        e.seconds
+                    ),
+                );
+            }
+        }
         if let Some(kd) = &self.kidnap {
             if !(kd.t_s > 0.0 && kd.t_s < self.duration_s) {
                 return bad(
@@ -586,7 +859,7 @@ mod tests {
     fn defaults_are_valid_and_every_bad_value_names_its_field() {
         assert_eq!(SimConfig::default().validate(), Ok(()));
         type Edit = fn(&mut SimConfig);
-        let cases: [(&str, Edit); 19] = [
+        let cases: [(&str, Edit); 31] = [
             ("duration_s", |c| c.duration_s = f64::NAN),
             ("camera.width/height", |c| c.camera.height = 5000),
             ("camera.rate_hz", |c| c.camera.rate_hz = 0.0),
@@ -618,6 +891,75 @@ mod tests {
                     ..Ghosting::default()
                 })
             }),
+            ("imu.axis_errors.scale_min/scale_max", |c| {
+                c.imu.axis_errors = Some(ImuAxisErrors {
+                    scale_min: 0.03,
+                    ..ImuAxisErrors::default()
+                })
+            }),
+            ("imu.axis_errors.scale_min/scale_max", |c| {
+                c.imu.axis_errors = Some(ImuAxisErrors {
+                    scale_min: -0.01,
+                    ..ImuAxisErrors::default()
+                })
+            }),
+            ("imu.axis_errors.misalignment_deg", |c| {
+                c.imu.axis_errors = Some(ImuAxisErrors {
+                    misalignment_deg: f64::NAN,
+                    ..ImuAxisErrors::default()
+                })
+            }),
+            ("map.misregistration.min_m/max_m", |c| {
+                c.map.misregistration = Some(Misregistration {
+                    min_m: 0.05,
+                    ..Misregistration::default()
+                })
+            }),
+            ("map.misregistration.rigid_share", |c| {
+                c.map.misregistration = Some(Misregistration {
+                    rigid_share: 1.5,
+                    ..Misregistration::default()
+                })
+            }),
+            ("map.misregistration.wavelength_m", |c| {
+                c.map.misregistration = Some(Misregistration {
+                    wavelength_m: 0.1,
+                    ..Misregistration::default()
+                })
+            }),
+            ("map.misregistration.terms", |c| {
+                c.map.misregistration = Some(Misregistration {
+                    terms: 0,
+                    ..Misregistration::default()
+                })
+            }),
+            ("clutter.fraction", |c| {
+                c.clutter = Some(Clutter {
+                    fraction: 0.9,
+                    ..Clutter::default()
+                })
+            }),
+            ("clutter.max_objects", |c| {
+                c.clutter = Some(Clutter {
+                    max_objects: 1000,
+                    ..Clutter::default()
+                })
+            }),
+            ("clutter.min/max_size_m/height_m", |c| {
+                c.clutter = Some(Clutter {
+                    min_height_m: 2.5,
+                    ..Clutter::default()
+                })
+            }),
+            ("extrinsic_error", |c| {
+                c.extrinsic_error = Some(ExtrinsicError {
+                    translation_m: -0.01,
+                    ..ExtrinsicError::default()
+                })
+            }),
+            ("time_offset_error.seconds", |c| {
+                c.time_offset_error = Some(TimeOffsetError { seconds: 0.5 })
+            }),
             ("kidnap.t_s", |c| {
                 c.kidnap = Some(Kidnap {
                     t_s: 0.0,
@@ -645,11 +987,16 @@ mod tests {
 
     #[test]
     fn config_round_trips_through_serde_and_rejects_unknown_keys() {
-        let c = SimConfig {
+        let mut c = SimConfig {
             map_tilt: Some(MapTilt::default()),
             kidnap: Some(Kidnap::default()),
+            clutter: Some(Clutter::default()),
+            extrinsic_error: Some(ExtrinsicError::default()),
+            time_offset_error: Some(TimeOffsetError::default()),
             ..SimConfig::default()
         };
+        c.map.misregistration = Some(Misregistration::default());
+        c.imu.axis_errors = Some(ImuAxisErrors::default());
         let json = serde_json::to_string(&c).unwrap();
         let back: SimConfig = serde_json::from_str(&json).unwrap();
         assert_eq!(back, c);

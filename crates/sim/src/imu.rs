@@ -3,13 +3,13 @@
 //! resolution, range limits; see [`crate::config::ImuNoise`]).
 
 use maploc_geom::{ImuSample, MonoTime};
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ImuConfig, STANDARD_GRAVITY};
+use crate::config::{ImuAxisErrors, ImuConfig, STANDARD_GRAVITY};
 
 /// The biases in effect for one sample (body frame): measured = true + bias + white noise.
 #[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -31,9 +31,60 @@ pub fn field_world(cfg: &ImuConfig) -> Vector3<f64> {
     Vector3::new(h * dec.sin(), h * dec.cos(), -cfg.field_gauss * inc.sin())
 }
 
+/// Scale-factor and misalignment matrices drawn for one run ([`crate::config::ImuAxisErrors`]):
+/// measured = `K * true` (+ bias + noise), `K = diag(1 + s) * A`, the rows of `A` the unit
+/// sensing axes in body coordinates.
+#[derive(Copy, Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AxisMatrices {
+    pub accel: Matrix3<f64>,
+    pub gyro: Matrix3<f64>,
+}
+
+impl AxisMatrices {
+    /// The identity (ideal axes).
+    pub fn ideal() -> Self {
+        AxisMatrices {
+            accel: Matrix3::identity(),
+            gyro: Matrix3::identity(),
+        }
+    }
+
+    /// Draws both triads' errors.
+    pub fn draw(e: &ImuAxisErrors, rng: &mut ChaCha8Rng) -> Self {
+        let mut one = || {
+            let mut k = Matrix3::zeros();
+            for i in 0..3 {
+                let axis = Vector3::ith(i, 1.0);
+                // A random direction perpendicular to the axis, tilted by exactly the angle.
+                let perp = loop {
+                    let v = normal3(rng);
+                    let p = v - axis * v.dot(&axis);
+                    if p.norm() > 1e-3 {
+                        break p.normalize();
+                    }
+                };
+                let a = e.misalignment_deg.to_radians();
+                let row = axis * a.cos() + perp * a.sin();
+                let mag = if e.scale_max > e.scale_min {
+                    rng.random_range(e.scale_min..=e.scale_max)
+                } else {
+                    e.scale_min
+                };
+                let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                k.set_row(i, &(row.transpose() * (1.0 + sign * mag)));
+            }
+            k
+        };
+        let accel = one();
+        let gyro = one();
+        AxisMatrices { accel, gyro }
+    }
+}
+
 /// Produces one measured sample at a time; keeps the bias state between calls.
 pub struct ImuSynth {
     cfg: ImuConfig,
+    axes: AxisMatrices,
     field: Vector3<f64>,
     bias_a: Vector3<f64>,
     bias_g: Vector3<f64>,
@@ -63,11 +114,26 @@ impl ImuSynth {
         };
         ImuSynth {
             cfg: cfg.clone(),
+            axes: AxisMatrices::ideal(),
             field: field_world(cfg),
             bias_a,
             bias_g,
             dt: 1.0 / cfg.rate_hz,
         }
+    }
+
+    /// Draws the scale-factor and misalignment errors of `imu.axis_errors` from `rng` (its own
+    /// stream, so that switching them on leaves the noise draws alone); ideal axes when unset.
+    pub fn with_axis_errors(mut self, rng: &mut ChaCha8Rng) -> Self {
+        if let Some(e) = &self.cfg.axis_errors {
+            self.axes = AxisMatrices::draw(e, rng);
+        }
+        self
+    }
+
+    /// The axis errors in use.
+    pub fn axes(&self) -> &AxisMatrices {
+        &self.axes
     }
 
     /// One measurement at stamp `t` from the true specific force and body rate, and the true
@@ -89,6 +155,8 @@ impl ImuSynth {
             accel: self.bias_a,
             gyro: self.bias_g,
         };
+        let specific_force = &(self.axes.accel * specific_force);
+        let omega_body = &(self.axes.gyro * omega_body);
         if !n.enabled {
             let s = ImuSample {
                 t,

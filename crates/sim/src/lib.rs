@@ -20,10 +20,22 @@
 //! recording is a separate recording on its own clock (zero at its first sample), taken in
 //! the `imu.calibration_s` just before the flight at the start pose: its bias process
 //! continues into the flight.
+//!
+//! # What real data has (each a switch, off by default)
+//! Besides map noise and ghosting: a map misregistered against the truth by a smooth field
+//! (`map.misregistration`, [`MisregistrationField`]), objects in the frames the map lacks
+//! (`clutter`), IMU scale factors and axis misalignment (`imu.axis_errors`; the bias random
+//! walk is `imu.noise`'s), an extrinsic that differs from the configured `t_imu_cam`
+//! (`extrinsic_error`) and a camera delay that differs from the configured one
+//! (`time_offset_error`). The map-consistent truth ([`SimOutput::map_consistent_truth`]) is
+//! what a localizer can at best reach against a misregistered map; `origin.txt` is stated
+//! in the map's terms (the map-consistent start).
 
+pub mod clutter;
 pub mod config;
 pub mod imu;
 pub mod jet;
+pub mod misregistration;
 pub mod pose_imu;
 pub mod render;
 pub mod scene;
@@ -33,10 +45,12 @@ pub mod trajectory;
 mod simulate;
 
 pub use config::{
-    CameraConfig, DepthNoise, Ghosting, ImuConfig, ImuNoise, Kidnap, MapConfig, MapTilt,
-    OriginError, SceneKind, SimConfig, TrajectoryKind,
+    CameraConfig, Clutter, DepthNoise, ExtrinsicError, Ghosting, ImuAxisErrors, ImuConfig,
+    ImuNoise, Kidnap, MapConfig, MapTilt, Misregistration, OriginError, SceneKind, SimConfig,
+    TimeOffsetError, TrajectoryKind,
 };
-pub use imu::TrueBias;
+pub use imu::{AxisMatrices, TrueBias};
+pub use misregistration::MisregistrationField;
 pub use pose_imu::{imu_from_poses, PoseImu, PoseSpline};
 pub use scene::Scene;
 pub use simulate::{simulate, simulate_with_progress, KidnapJump, SimOutput};

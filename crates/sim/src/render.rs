@@ -146,14 +146,16 @@ impl Renderer {
     /// Exact depth (z, metres; NaN = no surface within range) and incidence cosine per pixel.
     fn cast(&mut self, scene: &Scene, t_world_cam: &Pose, min_z: f64, max_z: f64) {
         self.boxes.clear();
+        // Clutter after the furniture: its surface ids start at `6 * (solids.len() + 1)`.
+        let solids = || scene.solids.iter().chain(&scene.clutter);
         self.boxes
-            .extend(scene.solids.iter().map(|b| FrameBox::new(b, t_world_cam)));
+            .extend(solids().map(|b| FrameBox::new(b, t_world_cam)));
         let shell = FrameBox::new(&scene.shell, t_world_cam);
         for l in &mut self.tile_lists {
             l.clear();
         }
         let t_cam_world = t_world_cam.inverse();
-        for (idx, b) in scene.solids.iter().enumerate() {
+        for (idx, b) in solids().enumerate() {
             if let Some((u0, v0, u1, v1)) = self.screen_rect(b, &t_cam_world, max_z) {
                 for ty in v0 / TILE..=v1 / TILE {
                     for tx in u0 / TILE..=u1 / TILE {
@@ -327,6 +329,18 @@ impl Renderer {
         }
     }
 
+    /// Indices (row-major, ascending) of the pixels of the last rendered frame that have depth
+    /// and lie on `scene.clutter` (`first_clutter = scene.solids.len()`).
+    pub fn clutter_pixels(&self, first_clutter: usize, out: &mut Vec<u32>) {
+        out.clear();
+        let first = 6 * (first_clutter as u32 + 1);
+        out.extend(
+            (0..self.out_depth.len())
+                .filter(|&i| !self.out_depth[i].is_nan() && self.surface[i] >= first)
+                .map(|i| i as u32),
+        );
+    }
+
     /// Step 1 of the artefacts: mixed pixels at depth edges (reads `depth`, writes
     /// `out_depth`).
     fn mix_edges(&mut self, jump: f32, p: f64, rng: &mut ChaCha8Rng, flying: &mut Vec<u32>) {
@@ -385,6 +399,7 @@ mod tests {
                 Vector3::new(2.0, 2.0, 2.0),
             ),
             solids: Vec::new(),
+            clutter: Vec::new(),
             area: FlightArea {
                 center: v,
                 half: Vector2::zeros(),

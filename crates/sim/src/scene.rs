@@ -79,12 +79,14 @@ pub struct FlightArea {
     pub line_yaw: f64,
 }
 
-/// A scene: the inside of `shell` is free space, `solids` are furniture.
+/// A scene: the inside of `shell` is free space, `solids` are furniture, `clutter` are
+/// objects rendered in the frames but absent from the map ([`crate::config::Clutter`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
     pub kind: SceneKind,
     pub shell: SceneBox,
     pub solids: Vec<SceneBox>,
+    pub clutter: Vec<SceneBox>,
     pub area: FlightArea,
 }
 
@@ -106,7 +108,7 @@ impl Scene {
         let mut d = (0..3)
             .map(|i| self.shell.half[i] - q[i].abs())
             .fold(f64::INFINITY, f64::min);
-        for b in &self.solids {
+        for b in self.solids.iter().chain(&self.clutter) {
             if b.contains(p, 0.0) {
                 let q = b.to_local(p);
                 let depth = (0..3)
@@ -317,6 +319,7 @@ fn room(v: &mut Variation) -> Scene {
         kind: SceneKind::Room,
         shell,
         solids: s,
+        clutter: Vec::new(),
         area,
     }
 }
@@ -340,6 +343,7 @@ fn corridor(v: &mut Variation) -> Scene {
         kind: SceneKind::Corridor,
         shell,
         solids: Vec::new(),
+        clutter: Vec::new(),
         area,
     }
 }

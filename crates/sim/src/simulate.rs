@@ -1,6 +1,6 @@
 //! Putting it together: scene, map, flight, IMU and frames into a [`SimOutput`].
 
-use maploc_geom::pose::{exp, pose_distance};
+use maploc_geom::pose::{exp, interpolate_at, pose_distance};
 use maploc_geom::{
     CloudFrame, DepthFrame, ImuRecord, MonoTime, PointCloud, Pose, Sequence, StampedPose, Vector6,
 };
@@ -9,11 +9,13 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::clutter::place_clutter;
 use crate::config::{Kidnap, SimConfig};
-use crate::imu::{ImuSynth, TrueBias};
+use crate::imu::{AxisMatrices, ImuSynth, TrueBias};
+use crate::misregistration::{best_rigid, MisregistrationField};
 use crate::render::Renderer;
 use crate::scene::Scene;
-use crate::surface::sample_map;
+use crate::surface::sample_map_displaced;
 use crate::trajectory::Trajectory;
 use crate::SimError;
 
@@ -24,6 +26,10 @@ mod stream {
     pub const DEPTH: u64 = 3;
     pub const IMU: u64 = 4;
     pub const ORIGIN: u64 = 5;
+    pub const MISREGISTRATION: u64 = 6;
+    pub const CLUTTER: u64 = 7;
+    pub const EXTRINSIC: u64 = 8;
+    pub const IMU_AXES: u64 = 9;
 }
 
 /// The pose jump a kidnap injected.
@@ -49,11 +55,28 @@ pub struct SimOutput {
     pub map: PointCloud,
     /// Per frame: indices (row-major, ascending) of the labelled mixed pixels still present.
     pub flying_pixels: Vec<Vec<u32>>,
+    /// Per frame: indices (row-major, ascending) of the pixels on clutter (objects the map
+    /// lacks; empty without `clutter`).
+    pub clutter_pixels: Vec<Vec<u32>>,
+    /// The map-consistent truth at every IMU stamp: the true `t_map_imu` moved the way the
+    /// misregistered map moved where the camera looks (`t_map_world * A * t_world_imu`, `A`
+    /// the rigid motion that best maps each frame's true static points to their places in
+    /// the map, interpolated between frames). Equal to the ground truth without
+    /// `map.misregistration`. What a localizer can at best achieve against this map.
+    pub map_consistent_truth: Vec<StampedPose>,
+    /// The misregistration field (WORLD), when the map has one.
+    pub misregistration: Option<MisregistrationField>,
+    /// The true `T_imu_cam` the frames were rendered with (`config.t_imu_cam` unless
+    /// `extrinsic_error`).
+    pub true_t_imu_cam: Pose,
+    /// The IMU's scale-factor and misalignment matrices (identity without `imu.axis_errors`).
+    pub imu_axes: AxisMatrices,
     /// Biases contained in each sequence IMU sample (same stamps).
     pub true_biases: Vec<TrueBias>,
     /// Biases of each calibration sample (calibration clock).
     pub calibration_biases: Vec<TrueBias>,
-    /// The true `t_map_imu` at the first IMU sample.
+    /// The true `t_map_imu` at the first IMU sample (`origin.txt` is the map-consistent one,
+    /// perturbed when `origin_error` is set).
     pub true_origin: Pose,
     pub t_map_world: Pose,
     /// Gravity in MAP, m/s^2 (not `-z` when the map is tilted).
@@ -121,15 +144,42 @@ pub fn simulate_with_progress(
         cfg.scene_variation,
         &mut rng_for(cfg.seed, stream::SCENE),
     );
+    let mut scene = scene;
     let mut trajectory = Trajectory::new(cfg.trajectory, scene.area);
+    let true_t_imu_cam = match &cfg.extrinsic_error {
+        None => cfg.t_imu_cam,
+        Some(e) => {
+            cfg.t_imu_cam
+                * random_perturbation(
+                    &mut rng_for(cfg.seed, stream::EXTRINSIC),
+                    e.translation_m,
+                    e.rotation_deg,
+                )
+        }
+    };
+    if let Some(c) = &cfg.clutter {
+        scene.clutter = place_clutter(
+            &scene,
+            &trajectory,
+            &true_t_imu_cam,
+            &cfg.camera,
+            cfg.duration_s,
+            c,
+            &mut rng_for(cfg.seed, stream::CLUTTER),
+        );
+    }
     if let Some(k) = &cfg.kidnap {
         trajectory.jump = Some((k.t_s, choose_jump(&scene, &trajectory, k, cfg.duration_s)?));
     }
     let t_map_world = cfg.t_map_world();
-    let map = sample_map(
+    let field = cfg.map.misregistration.as_ref().map(|m| {
+        MisregistrationField::new(m, &scene, &mut rng_for(cfg.seed, stream::MISREGISTRATION))
+    });
+    let map = sample_map_displaced(
         &scene,
         &cfg.map,
         &t_map_world,
+        field.as_ref(),
         &mut rng_for(cfg.seed, stream::MAP),
     );
 
@@ -143,13 +193,15 @@ pub fn simulate_with_progress(
         .map(|j| first_frame + (j as f64 * cam_dt).round() as i64)
         .take_while(|&t| t <= duration_ns)
         .collect();
-    let offset = (cfg.camera.time_offset_s * 1e9).round() as i64;
+    let offset = (cfg.true_camera_delay_s() * 1e9).round() as i64;
     let earliest = render_times.first().map_or(0, |&t| t + offset).min(0);
     let shift = -earliest;
 
     // IMU: the rest recording, then the flight, one bias process and one filter throughout.
     let mut rng_imu = rng_for(cfg.seed, stream::IMU);
-    let mut synth = ImuSynth::new(&cfg.imu, &mut rng_imu);
+    let mut synth = ImuSynth::new(&cfg.imu, &mut rng_imu)
+        .with_axis_errors(&mut rng_for(cfg.seed, stream::IMU_AXES));
+    let imu_axes = *synth.axes();
     let mut ahrs = Madgwick::new(cfg.imu.madgwick);
     let g = cfg.imu.gravity_mps2;
     let mag_every = cfg.imu.mag_every as i64;
@@ -234,9 +286,12 @@ pub fn simulate_with_progress(
     let mut renderer = Renderer::new(cam.width, cam.height, cam.intrinsics());
     let mut frames = Vec::with_capacity(render_times.len());
     let mut flying_pixels = Vec::with_capacity(render_times.len());
+    let mut clutter_pixels = Vec::with_capacity(render_times.len());
+    // Per frame with enough static points: (render stamp, A in WORLD).
+    let mut map_motion: Vec<StampedPose> = Vec::new();
     let total = render_times.len();
     for (j, &tau_ns) in render_times.iter().enumerate() {
-        let t_world_cam = trajectory.pose(tau_ns as f64 * 1e-9) * cfg.t_imu_cam;
+        let t_world_cam = trajectory.pose(tau_ns as f64 * 1e-9) * true_t_imu_cam;
         let mut cloud = PointCloud::with_capacity((cam.width * cam.height) as usize);
         let mut flying = Vec::new();
         renderer.render(
@@ -247,22 +302,42 @@ pub fn simulate_with_progress(
             &mut cloud,
             &mut flying,
         );
+        let mut on_clutter = Vec::new();
+        if !scene.clutter.is_empty() {
+            renderer.clutter_pixels(scene.solids.len(), &mut on_clutter);
+        }
+        if let Some(f) = &field {
+            if let Some(a) = frame_map_motion(f, &cloud, &on_clutter, &t_world_cam) {
+                map_motion.push(StampedPose {
+                    t: MonoTime(tau_ns + shift),
+                    pose: a,
+                });
+            }
+        }
         frames.push(CloudFrame {
             t: MonoTime(tau_ns + offset + shift),
             cloud,
         });
         flying_pixels.push(flying);
+        clutter_pixels.push(on_clutter);
         progress(j + 1, total);
     }
 
+    let map_consistent_truth = match &field {
+        None => ground_truth.clone(),
+        Some(f) => map_consistent(&ground_truth, &map_motion, &f.rigid(), &t_map_world),
+    };
     let true_origin = t_map_world * trajectory.pose(0.0);
+    let map_origin = map_consistent_truth.first().map_or(true_origin, |p| p.pose);
     let origin = match &cfg.origin_error {
-        None => true_origin,
+        None => map_origin,
         Some(e) => {
-            let mut r = rng_for(cfg.seed, stream::ORIGIN);
-            let rot = random_unit(&mut r) * e.rotation_deg.to_radians();
-            let tr = random_unit(&mut r) * e.translation_m;
-            true_origin * exp(&Vector6::new(rot.x, rot.y, rot.z, tr.x, tr.y, tr.z))
+            map_origin
+                * random_perturbation(
+                    &mut rng_for(cfg.seed, stream::ORIGIN),
+                    e.translation_m,
+                    e.rotation_deg,
+                )
         }
     };
     Ok(SimOutput {
@@ -275,6 +350,11 @@ pub fn simulate_with_progress(
         },
         map,
         flying_pixels,
+        clutter_pixels,
+        map_consistent_truth,
+        misregistration: field,
+        true_t_imu_cam,
+        imu_axes,
         true_biases,
         calibration_biases,
         true_origin,
@@ -287,6 +367,69 @@ pub fn simulate_with_progress(
         trajectory,
         config: cfg.clone(),
     })
+}
+
+/// `exp(rot, trans)`: a rotation of `rotation_deg` and a translation of `translation_m`, in
+/// random directions (rotation drawn first).
+fn random_perturbation(rng: &mut ChaCha8Rng, translation_m: f64, rotation_deg: f64) -> Pose {
+    let rot = random_unit(rng) * rotation_deg.to_radians();
+    let tr = random_unit(rng) * translation_m;
+    exp(&Vector6::new(rot.x, rot.y, rot.z, tr.x, tr.y, tr.z))
+}
+
+/// Fewest static points a frame needs to define the map's motion where it looks.
+const MIN_MOTION_POINTS: usize = 50;
+
+/// The rigid motion (WORLD) that best maps the frame's true static points (every other
+/// valid pixel not on clutter) to where the misregistered map has them.
+fn frame_map_motion(
+    field: &MisregistrationField,
+    cloud: &PointCloud,
+    on_clutter: &[u32],
+    t_world_cam: &Pose,
+) -> Option<Pose> {
+    let mut clutter = on_clutter.iter().peekable();
+    let mut pairs = Vec::new();
+    for (i, p) in cloud.points.iter().enumerate() {
+        while clutter.next_if(|&&c| (c as usize) < i).is_some() {}
+        let is_clutter = clutter.peek().is_some_and(|&&c| c as usize == i);
+        if i % 2 != 0 || is_clutter || !p.z.is_finite() {
+            continue;
+        }
+        let w = (t_world_cam * nalgebra::Point3::new(p.x as f64, p.y as f64, p.z as f64)).coords;
+        pairs.push((w, field.apply(&w)));
+    }
+    if pairs.len() < MIN_MOTION_POINTS {
+        return None;
+    }
+    best_rigid(&pairs)
+}
+
+/// The ground truth moved by the map's motion where the camera looks, interpolated between
+/// frames (held before the first and after the last; the field's rigid part when no frame
+/// saw enough).
+fn map_consistent(
+    truth: &[StampedPose],
+    motion: &[StampedPose],
+    rigid: &Pose,
+    t_map_world: &Pose,
+) -> Vec<StampedPose> {
+    let t_world_map = t_map_world.inverse();
+    truth
+        .iter()
+        .map(|g| {
+            let a = match (motion.first(), motion.last()) {
+                (Some(f), _) if g.t <= f.t => f.pose,
+                (_, Some(l)) if g.t >= l.t => l.pose,
+                (Some(_), Some(_)) => interpolate_at(motion, g.t).unwrap_or(*rigid),
+                _ => *rigid,
+            };
+            StampedPose {
+                t: g.t,
+                pose: t_map_world * a * t_world_map * g.pose,
+            }
+        })
+        .collect()
 }
 
 fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {

@@ -12,6 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use crate::config::MapConfig;
+use crate::misregistration::MisregistrationField;
 use crate::scene::{Scene, SceneBox};
 
 /// How far in front of a face the free-space test looks, metres.
@@ -94,6 +95,18 @@ pub fn sample_map(
     t_map_world: &Pose,
     rng: &mut ChaCha8Rng,
 ) -> PointCloud {
+    sample_map_displaced(scene, cfg, t_map_world, None, rng)
+}
+
+/// [`sample_map`] with every point (ghosts included) moved by a misregistration field
+/// before the noise: a map made on another visit. The field draws nothing from `rng`.
+pub fn sample_map_displaced(
+    scene: &Scene,
+    cfg: &MapConfig,
+    t_map_world: &Pose,
+    field: Option<&MisregistrationField>,
+    rng: &mut ChaCha8Rng,
+) -> PointCloud {
     let spacing = spacing_for(scene, cfg);
     let mut world: Vec<(usize, Vector3<f64>)> = Vec::new();
     for_each_sample(scene, spacing, |fi, p| world.push((fi, p)));
@@ -132,7 +145,7 @@ pub fn sample_map(
     let points = pts
         .iter()
         .map(|p| {
-            let mut q = *p;
+            let mut q = field.map_or(*p, |f| f.apply(p));
             if cfg.noise_m > 0.0 {
                 for k in 0..3 {
                     q[k] += cfg.noise_m * rng.sample::<f64, _>(StandardNormal);

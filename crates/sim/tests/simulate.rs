@@ -2,8 +2,6 @@
 //! the extrinsic, the IMU integrates to the truth, runs are reproducible, faults are injected
 //! as specified.
 
-use std::collections::HashMap;
-
 use maploc_geom::pose::pose_distance;
 use maploc_geom::{cloud::is_finite, PointCloud, Pose};
 use maploc_sim::{
@@ -12,48 +10,8 @@ use maploc_sim::{
 };
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
-/// Brute-force-free nearest neighbour: a uniform hash grid over the map.
-struct Grid {
-    cell: f64,
-    cells: HashMap<(i64, i64, i64), Vec<Vector3<f64>>>,
-}
-
-impl Grid {
-    fn new(map: &PointCloud, cell: f64) -> Grid {
-        let mut cells: HashMap<_, Vec<_>> = HashMap::new();
-        for p in &map.points {
-            let v = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
-            cells.entry(Self::key(cell, &v)).or_default().push(v);
-        }
-        Grid { cell, cells }
-    }
-
-    fn key(cell: f64, v: &Vector3<f64>) -> (i64, i64, i64) {
-        (
-            (v.x / cell).floor() as i64,
-            (v.y / cell).floor() as i64,
-            (v.z / cell).floor() as i64,
-        )
-    }
-
-    /// Distance to the nearest map point, capped at one cell.
-    fn nearest(&self, v: &Vector3<f64>) -> f64 {
-        let (i, j, k) = Self::key(self.cell, v);
-        let mut best = self.cell;
-        for di in -1..=1 {
-            for dj in -1..=1 {
-                for dk in -1..=1 {
-                    if let Some(ps) = self.cells.get(&(i + di, j + dj, k + dk)) {
-                        for p in ps {
-                            best = best.min((p - v).norm());
-                        }
-                    }
-                }
-            }
-        }
-        best
-    }
-}
+mod common;
+use common::Grid;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));

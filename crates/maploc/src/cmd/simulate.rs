@@ -4,8 +4,11 @@
 //! Madgwick's orientation, origin, calibration rest recording, `groundtruth.txt`), and beside
 //! them in the sequence directory: `true_biases.txt` (per IMU sample: `t_s bax bay baz bgx bgy
 //! bgz`, m/s^2 and rad/s, body frame, the bias each sample contains), `flying_pixels.txt` (per
-//! frame: `cloud_<k>.pcd` and the row-major indices of its mixed pixels) and `sim_info.json`
-//! (the configuration, true origin, `t_map_world`, gravity in MAP, the kidnap jump).
+//! frame: `cloud_<k>.pcd` and the row-major indices of its mixed pixels),
+//! `groundtruth_map_consistent.txt` (the truth moved with a misregistered map: what to score
+//! against with `maploc eval --gt`) and `sim_info.json` (the configuration, true origin,
+//! `t_map_world`, gravity in MAP, the kidnap jump, the true extrinsic and camera delay, the
+//! IMU's axis errors).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -17,8 +20,9 @@ use maploc_formats::pcd::{write_pcd, Encoding};
 use maploc_formats::sequence::{files, sequence_dir, SequenceWriter};
 use maploc_geom::pose::to_rows_3x4;
 use maploc_sim::{
-    simulate_with_progress, DepthNoise, Ghosting, ImuNoise, Kidnap, MapTilt, OriginError,
-    SceneKind, SimConfig, SimOutput, TrajectoryKind,
+    simulate_with_progress, Clutter, DepthNoise, ExtrinsicError, Ghosting, ImuAxisErrors, ImuNoise,
+    Kidnap, MapTilt, Misregistration, OriginError, SceneKind, SimConfig, SimOutput,
+    TimeOffsetError, TrajectoryKind,
 };
 
 #[derive(Copy, Clone, Debug, ValueEnum)]
@@ -85,6 +89,32 @@ pub struct SimulateArgs {
     /// Ghost surfaces in the map as a map fused from many frames would have.
     #[arg(long)]
     pub ghosting: bool,
+    /// Misregister the map against the truth by MIN..MAX centimetres, varying smoothly over
+    /// the room (a rigid part plus a smooth warp, as between two visits), e.g. 1,4.
+    /// `groundtruth_map_consistent.txt` is the truth moved with the map.
+    #[arg(long, value_name = "MIN_CM,MAX_CM")]
+    pub misregistration: Option<String>,
+    /// Objects in the frames the map lacks, covering about PERCENT of the frames' points.
+    #[arg(long, value_name = "PERCENT")]
+    pub clutter: Option<f64>,
+    /// IMU scale-factor errors between MIN and MAX percent per axis (random signs), e.g.
+    /// 0.5,2.
+    #[arg(long, value_name = "MIN_PCT,MAX_PCT")]
+    pub imu_scale_error: Option<String>,
+    /// IMU sensing axes tilted by DEG degrees from the body axes (random directions).
+    #[arg(long, value_name = "DEG")]
+    pub imu_misalignment: Option<f64>,
+    /// IMU bias random walk: accelerometer m/s^2/sqrt(s), gyro rad/s/sqrt(s) (default
+    /// 2e-4,2e-5).
+    #[arg(long, value_name = "ACCEL,GYRO")]
+    pub imu_bias_walk: Option<String>,
+    /// The true extrinsic differs from the configured (default) one by CM centimetres and
+    /// DEG degrees (random directions).
+    #[arg(long, value_name = "CM,DEG")]
+    pub extrinsic_error: Option<String>,
+    /// The camera's true delay is MS milliseconds more than --time-offset-ms says.
+    #[arg(long, value_name = "MS", allow_hyphen_values = true)]
+    pub time_offset_error_ms: Option<f64>,
     /// Frames as ascii PCD instead of binary_compressed.
     #[arg(long)]
     pub ascii: bool,
@@ -106,21 +136,73 @@ fn parse_resolution(s: &str) -> anyhow::Result<(u32, u32)> {
     Ok((parse(w)?, parse(h)?))
 }
 
-fn parse_origin_error(s: &str) -> anyhow::Result<OriginError> {
-    let (cm, deg) = s
+/// `A,B` of two non-negative numbers for `--flag` (`form` e.g. "CM,DEG, e.g. 5,3").
+fn parse_pair(flag: &str, s: &str, form: &str) -> anyhow::Result<(f64, f64)> {
+    let (a, b) = s
         .split_once(',')
-        .with_context(|| format!("--origin-error {s:?}: expected CM,DEG, e.g. 5,3"))?;
+        .with_context(|| format!("--{flag} {s:?}: expected {form}"))?;
     let parse = |v: &str| {
         v.trim()
             .parse::<f64>()
             .ok()
             .filter(|x| x.is_finite() && *x >= 0.0)
-            .with_context(|| format!("--origin-error {s:?}: {v:?} is not a non-negative number"))
+            .with_context(|| format!("--{flag} {s:?}: {v:?} is not a non-negative number"))
     };
+    Ok((parse(a)?, parse(b)?))
+}
+
+fn parse_origin_error(s: &str) -> anyhow::Result<OriginError> {
+    let (cm, deg) = parse_pair("origin-error", s, "CM,DEG, e.g. 5,3")?;
     Ok(OriginError {
-        translation_m: parse(cm)? / 100.0,
-        rotation_deg: parse(deg)?,
+        translation_m: cm / 100.0,
+        rotation_deg: deg,
     })
+}
+
+/// The imperfections of real data the flags ask for (`--misregistration` ...
+/// `--time-offset-error-ms`). Ranges are checked by `SimConfig::validate`.
+fn apply_imperfections(args: &SimulateArgs, c: &mut SimConfig) -> anyhow::Result<()> {
+    if let Some(s) = &args.misregistration {
+        let (lo, hi) = parse_pair("misregistration", s, "MIN_CM,MAX_CM, e.g. 1,4")?;
+        c.map.misregistration = Some(Misregistration {
+            min_m: lo / 100.0,
+            max_m: hi / 100.0,
+            ..Misregistration::default()
+        });
+    }
+    if let Some(pct) = args.clutter {
+        c.clutter = Some(Clutter {
+            fraction: pct / 100.0,
+            ..Clutter::default()
+        });
+    }
+    if args.imu_scale_error.is_some() || args.imu_misalignment.is_some() {
+        let (lo, hi) = match &args.imu_scale_error {
+            Some(s) => parse_pair("imu-scale-error", s, "MIN_PCT,MAX_PCT, e.g. 0.5,2")?,
+            None => (0.0, 0.0),
+        };
+        c.imu.axis_errors = Some(ImuAxisErrors {
+            scale_min: lo / 100.0,
+            scale_max: hi / 100.0,
+            misalignment_deg: args.imu_misalignment.unwrap_or(0.0),
+        });
+    }
+    if let Some(s) = &args.imu_bias_walk {
+        let (a, g) = parse_pair("imu-bias-walk", s, "ACCEL,GYRO, e.g. 1e-3,1e-4")?;
+        c.imu.noise.accel_bias_walk = a;
+        c.imu.noise.gyro_bias_walk = g;
+    }
+    if let Some(s) = &args.extrinsic_error {
+        let (cm, deg) = parse_pair("extrinsic-error", s, "CM,DEG, e.g. 1.5,1")?;
+        c.extrinsic_error = Some(ExtrinsicError {
+            translation_m: cm / 100.0,
+            rotation_deg: deg,
+        });
+    }
+    if let Some(ms) = args.time_offset_error_ms {
+        c.time_offset_error = Some(TimeOffsetError { seconds: ms * 1e-3 });
+    }
+    Ok(())
 }
 
 /// The simulator configuration the arguments describe.
@@ -166,6 +248,8 @@ pub fn config(args: &SimulateArgs) -> anyhow::Result<SimConfig> {
     if let Some(e) = &args.origin_error {
         c.origin_error = Some(parse_origin_error(e)?);
     }
+    apply_imperfections(args, &mut c)?;
+    c.validate().context("the simulate flags")?;
     Ok(c)
 }
 
@@ -181,6 +265,10 @@ fn bar(len: u64, what: &str) -> ProgressBar {
     b.set_message(what.to_string());
     b
 }
+
+/// Beside `groundtruth.txt`: the truth moved with the (misregistered) map, TUM, `t_map_imu`;
+/// equal to `groundtruth.txt` without `--misregistration`.
+pub const MAP_CONSISTENT_TRUTH: &str = "groundtruth_map_consistent.txt";
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let cfg = config(&args)?;
@@ -277,6 +365,10 @@ pub fn write_output(out_dir: &Path, n: u32, out: &SimOutput, ascii: bool) -> any
     w.write_calibration(&seq.calibration)?;
     w.write_ground_truth(&seq.ground_truth)?;
     let dir = w.dir().to_path_buf();
+    // The sequence zero is MonoTime::ZERO: stamps are written as they are.
+    let mc_path = dir.join(MAP_CONSISTENT_TRUTH);
+    maploc_formats::tum::write_tum(&mc_path, &out.map_consistent_truth)
+        .with_context(|| format!("writing {}", mc_path.display()))?;
     w.finish()?;
     writing.finish();
 
@@ -315,6 +407,12 @@ pub fn write_output(out_dir: &Path, n: u32, out: &SimOutput, ascii: bool) -> any
         "t_map_world_3x4": to_rows_3x4(&out.t_map_world),
         "gravity_map_mps2": [out.gravity_map.x, out.gravity_map.y, out.gravity_map.z],
         "camera_time_offset_s": out.config.camera.time_offset_s,
+        "true_camera_delay_s": out.config.true_camera_delay_s(),
+        "configured_t_imu_cam_3x4": to_rows_3x4(&out.config.t_imu_cam),
+        "true_t_imu_cam_3x4": to_rows_3x4(&out.true_t_imu_cam),
+        "imu_axes": out.imu_axes,
+        "clutter_objects": out.scene.clutter.len(),
+        "misregistration_rigid_world_3x4": out.misregistration.as_ref().map(|f| to_rows_3x4(&f.rigid())),
         "kidnap": out.kidnap.map(|k| serde_json::json!({
             "t_s": k.t.as_secs_f64(),
             "j_world_3x4": to_rows_3x4(&k.j_world),
@@ -351,6 +449,100 @@ mod tests {
         assert!((o.translation_m - 0.05).abs() < 1e-12 && o.rotation_deg == 3.0);
     }
 
+    fn args_with(edit: impl FnOnce(&mut SimulateArgs)) -> SimulateArgs {
+        let mut a = SimulateArgs {
+            out_dir: PathBuf::from("unused"),
+            scene: SceneArg::Room,
+            trajectory: TrajectoryArg::Figure8,
+            seed: 1,
+            duration: 1.0,
+            sequence: 1,
+            tilted_map: false,
+            kidnap: None,
+            origin_error: None,
+            resolution: "32x24".into(),
+            rate: 10.0,
+            time_offset_ms: 0.0,
+            no_depth_noise: false,
+            no_imu_noise: false,
+            map_spacing: 0.2,
+            map_points: None,
+            ghosting: false,
+            misregistration: None,
+            clutter: None,
+            imu_scale_error: None,
+            imu_misalignment: None,
+            imu_bias_walk: None,
+            extrinsic_error: None,
+            time_offset_error_ms: None,
+            phidget_trace: None,
+            ascii: false,
+        };
+        edit(&mut a);
+        a
+    }
+
+    #[test]
+    fn imperfection_flags_set_their_switches() {
+        let c = config(&args_with(|a| {
+            a.misregistration = Some("1,4".into());
+            a.clutter = Some(15.0);
+            a.imu_scale_error = Some("0.5,2".into());
+            a.imu_misalignment = Some(0.5);
+            a.imu_bias_walk = Some("1e-3,1e-4".into());
+            a.extrinsic_error = Some("1.5,1".into());
+            a.time_offset_error_ms = Some(-8.0);
+        }))
+        .unwrap();
+        let m = c.map.misregistration.unwrap();
+        assert!((m.min_m - 0.01).abs() < 1e-12 && (m.max_m - 0.04).abs() < 1e-12);
+        assert!((c.clutter.unwrap().fraction - 0.15).abs() < 1e-12);
+        let ax = c.imu.axis_errors.unwrap();
+        assert!((ax.scale_min - 0.005).abs() < 1e-12 && (ax.scale_max - 0.02).abs() < 1e-12);
+        assert_eq!(ax.misalignment_deg, 0.5);
+        assert_eq!(c.imu.noise.accel_bias_walk, 1e-3);
+        assert_eq!(c.imu.noise.gyro_bias_walk, 1e-4);
+        let e = c.extrinsic_error.unwrap();
+        assert!((e.translation_m - 0.015).abs() < 1e-12 && e.rotation_deg == 1.0);
+        assert!((c.time_offset_error.unwrap().seconds + 0.008).abs() < 1e-12);
+        // Misalignment alone: no scale error.
+        let c = config(&args_with(|a| a.imu_misalignment = Some(0.3))).unwrap();
+        assert_eq!(c.imu.axis_errors.unwrap().scale_max, 0.0);
+    }
+
+    #[test]
+    fn bad_imperfection_flags_name_the_flag_or_field() {
+        type Edit = fn(&mut SimulateArgs);
+        let cases: [(Edit, &str); 6] = [
+            (
+                |a| a.misregistration = Some("4".into()),
+                "--misregistration",
+            ),
+            (
+                |a| a.misregistration = Some("4,1".into()),
+                "map.misregistration.min_m/max_m",
+            ),
+            (|a| a.clutter = Some(90.0), "clutter.fraction"),
+            (
+                |a| a.imu_scale_error = Some("x,2".into()),
+                "--imu-scale-error",
+            ),
+            (
+                |a| a.imu_bias_walk = Some("1e-3,-1".into()),
+                "--imu-bias-walk",
+            ),
+            (
+                |a| a.time_offset_error_ms = Some(500.0),
+                "time_offset_error.seconds",
+            ),
+        ];
+        for (edit, needle) in cases {
+            let e = config(&args_with(edit)).unwrap_err();
+            let text = format!("{e:#}");
+            assert!(text.contains(needle), "{needle}: {text}");
+        }
+    }
+
     #[test]
     fn writes_a_sequence_the_reader_reads_back() {
         let dir = tempfile::tempdir().unwrap();
@@ -372,6 +564,13 @@ mod tests {
             map_spacing: 0.2,
             map_points: None,
             ghosting: false,
+            misregistration: Some("1,4".into()),
+            clutter: None,
+            imu_scale_error: None,
+            imu_misalignment: None,
+            imu_bias_walk: None,
+            extrinsic_error: None,
+            time_offset_error_ms: None,
             ascii: false,
             phidget_trace: None,
         };
@@ -387,6 +586,16 @@ mod tests {
         let seq = dir.path().join("sequence_1");
         let biases = std::fs::read_to_string(seq.join("true_biases.txt")).unwrap();
         assert_eq!(biases.lines().count(), out.true_biases.len() + 1);
+        let mc = maploc_formats::tum::read_tum(seq.join(MAP_CONSISTENT_TRUTH)).unwrap();
+        assert_eq!(mc.len(), out.map_consistent_truth.len());
+        let (dt, _) =
+            maploc_geom::pose::pose_distance(&mc[5].pose, &out.map_consistent_truth[5].pose);
+        assert!(dt < 1e-5);
+        let (dt, _) = maploc_geom::pose::pose_distance(&mc[5].pose, &back.ground_truth[5].pose);
+        assert!(
+            dt > 0.005,
+            "the map-consistent truth moved with the map: {dt}"
+        );
         // A second run into the same place is refused, naming the directory.
         let again = SequenceWriter::create(dir.path(), 1)
             .err()

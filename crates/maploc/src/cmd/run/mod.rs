@@ -161,6 +161,13 @@ fn recording(args: &RunArgs, cfg: &Config) -> anyhow::Result<Recording> {
             map_spacing: 0.02,
             map_points: None,
             ghosting: false,
+            misregistration: None,
+            clutter: None,
+            imu_scale_error: None,
+            imu_misalignment: None,
+            imu_bias_walk: None,
+            extrinsic_error: None,
+            time_offset_error_ms: None,
             ascii: false,
             phidget_trace: None,
         };
