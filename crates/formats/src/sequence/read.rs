@@ -13,6 +13,10 @@ use crate::imu_text::parse_imu_line;
 use crate::pcd::PcdReader;
 use crate::tum::read_tum;
 
+/// Most listed clouds at the end of `clouds_data.txt` that may be short and dropped (2 s at
+/// 30 Hz; a recorder syncs its clouds at least each second).
+const SHORT_TAIL_MAX: usize = 60;
+
 /// How a frame is stored in `clouds/`.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum CloudFormat {
@@ -112,7 +116,7 @@ impl SequenceIndex {
         } else {
             Vec::new()
         };
-        Ok(SequenceIndex {
+        let mut index = SequenceIndex {
             dir,
             frames,
             imu,
@@ -123,7 +127,36 @@ impl SequenceIndex {
             warnings,
             pcd: PcdReader::new(),
             depth: DepthImage::default(),
-        })
+        };
+        index.drop_short_tail()?;
+        Ok(index)
+    }
+
+    /// Drops listed clouds at the very end whose file does not load (short: the recording was
+    /// cut while it was written), with a warning each; at most [`SHORT_TAIL_MAX`] of them,
+    /// beyond that the last one's error is returned (that is damage, not a cut).
+    fn drop_short_tail(&mut self) -> Result<(), SequenceError> {
+        let mut scratch = PointCloud::new();
+        let mut dropped = 0;
+        while let Some(last) = self.frames.len().checked_sub(1) {
+            match self.load_frame(last, &mut scratch) {
+                Ok(_) => return Ok(()),
+                // A file that does not decode; a whole image of another size is no cut.
+                Err(e @ (SequenceError::Cloud { .. } | SequenceError::DepthImage { .. }))
+                    if dropped < SHORT_TAIL_MAX =>
+                {
+                    let f = self.frames.pop().expect("non-empty");
+                    self.warnings.push(format!(
+                        "{e}: the last listed cloud does not load (short: a recording cut \
+                         while writing it): entry cloud_{} dropped",
+                        f.index
+                    ));
+                    dropped += 1;
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
     }
 
     /// Reads frame `i` (0-based position in `frames`) into `cloud`, reusing its allocation.
@@ -268,11 +301,14 @@ pub fn read_imu_file_with_warnings(
 }
 
 /// The lines of a text file with their 1-based numbers, blank lines skipped. An unterminated
-/// last line is flagged (`false`) so a caller can drop a half-written entry.
+/// last line is flagged (`false`) so a caller can drop a half-written entry. NUL bytes at the
+/// very end are cut off first: a file system that extended the file before a power cut wrote
+/// its data leaves them, and they hold no entry.
 pub(super) fn read_lines(path: &Path) -> Result<Vec<(usize, String, bool)>, SequenceError> {
     let bytes = std::fs::read(path).map_err(SequenceError::io(path))?;
+    let end = bytes.iter().rposition(|&b| b != 0).map_or(0, |i| i + 1);
     let mut out = Vec::new();
-    let mut rest: &[u8] = &bytes;
+    let mut rest: &[u8] = &bytes[..end];
     let mut line_no = 0;
     while !rest.is_empty() {
         line_no += 1;
@@ -292,8 +328,10 @@ pub(super) fn read_lines(path: &Path) -> Result<Vec<(usize, String, bool)>, Sequ
 }
 
 /// Applies a parameters count to the lines of a stream, warning when they disagree.
-/// `count == None` (no parameters file): every line, minus an unterminated last one;
-/// `Some(usize::MAX)`: every line, strictly.
+/// An unterminated last line is a torn entry (the recording was cut while writing it): it is
+/// dropped, with a warning naming file and line unless the count already leaves it out (the
+/// thesis recorder's uncounted last entry). `count == None` (no parameters file): every whole
+/// line; `Some(usize::MAX)`: every line, strictly.
 fn take_counted(
     path: &Path,
     mut lines: Vec<(usize, String, bool)>,
@@ -301,34 +339,34 @@ fn take_counted(
     what: &str,
     warnings: &mut Vec<String>,
 ) -> Vec<(usize, String, bool)> {
-    match count {
-        None => {
-            if lines.last().is_some_and(|l| !l.2) {
-                let (line, _, _) = lines.pop().expect("non-empty");
-                warnings.push(format!(
-                    "{}:{line}: unterminated last line dropped (half-written entry)",
-                    path.display()
-                ));
-            }
+    if count != Some(usize::MAX) && lines.last().is_some_and(|l| !l.2) {
+        let (line, _, _) = lines.pop().expect("non-empty");
+        if count.is_none_or(|n| lines.len() < n) {
+            warnings.push(format!(
+                "{}:{line}: unterminated last line dropped (a torn, half-written entry)",
+                path.display()
+            ));
         }
-        Some(usize::MAX) => {}
-        Some(n) => {
-            let found = lines.len();
-            // The thesis recorder writes one more entry than it counts (its last may be torn).
-            if found < n {
-                warnings.push(format!(
-                    "{}: parameters.txt counts {n} {what} but the file has {found}: using {found}",
-                    path.display()
-                ));
-            } else if found > n + 1 {
-                warnings.push(format!(
-                    "{}: has {found} {what}, more than the {n} (+1 unrecorded last entry) \
-                     parameters.txt counts: using the first {n}",
-                    path.display()
-                ));
-            }
-            lines.truncate(n);
+    }
+    if let Some(n) = count.filter(|&n| n != usize::MAX) {
+        let found = lines.len();
+        // The thesis recorder writes one more entry than it counts (its last may be torn);
+        // ours rewrites parameters.txt each second, so a cut recording has up to a second of
+        // whole lines more than counted.
+        if found < n {
+            warnings.push(format!(
+                "{}: parameters.txt counts {n} {what} but the file has {found}: using {found}",
+                path.display()
+            ));
+        } else if found > n + 1 {
+            warnings.push(format!(
+                "{}: has {found} {what}, more than the {n} (+1 unrecorded last entry) \
+                 parameters.txt counts (a recording cut before its last count): using the \
+                 first {n}",
+                path.display()
+            ));
         }
+        lines.truncate(n);
     }
     lines
 }
@@ -432,19 +470,30 @@ fn read_clouds_index(
         let cloud = dir
             .join(files::CLOUDS_DIR)
             .join(format!("cloud_{k}.{}", format.extension()));
-        if !cloud.is_file() {
-            return Err(SequenceError::MissingCloud {
-                index: path.to_owned(),
-                line: line_no,
-                cloud,
-            });
-        }
         out.push(FrameEntry {
             index: k,
             t,
             path: cloud,
             format,
             line: line_no,
+        });
+    }
+    // Listed clouds missing at the very end: the recording was cut before their files
+    // reached the disk. Missing anywhere else is an error.
+    while let Some(last) = out.last().filter(|f| !f.path.is_file()) {
+        warnings.push(format!(
+            "{}:{}: cloud file {} does not exist: a recording cut at its end, entry dropped",
+            path.display(),
+            last.line,
+            last.path.display()
+        ));
+        out.pop();
+    }
+    if let Some(missing) = out.iter().find(|f| !f.path.is_file()) {
+        return Err(SequenceError::MissingCloud {
+            index: path.to_owned(),
+            line: missing.line,
+            cloud: missing.path.clone(),
         });
     }
     Ok(out)

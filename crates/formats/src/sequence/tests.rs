@@ -320,8 +320,8 @@ fn each_malformed_line_class_names_file_and_line() {
         ),
         (
             "clouds_data.txt",
-            "cloud_1.pcd 2\ncloud_9.pcd 3\n".into(),
-            "clouds_data.txt:2: cloud file",
+            "cloud_0.pcd 1\ncloud_1.pcd 2\n".into(),
+            "clouds_data.txt:1: cloud file",
         ),
         (
             "parameters.txt",
@@ -386,16 +386,85 @@ fn each_malformed_line_class_names_file_and_line() {
 fn broken_cloud_file_names_index_line_and_cloud() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = thesis_dir(tmp.path());
+    // Not the last listed cloud: damage, not a recording cut at its end.
     std::fs::write(
-        dir.join("clouds/cloud_2.pcd"),
+        dir.join("clouds/cloud_1.pcd"),
         "VERSION 0.7\nFIELDS x y z\n",
     )
     .unwrap();
     let e = read_sequence(tmp.path(), 1).unwrap_err().to_string();
     assert!(
-        e.contains("clouds_data.txt:2: cloud file") && e.contains("cloud_2.pcd"),
+        e.contains("clouds_data.txt:1: cloud file") && e.contains("cloud_1.pcd"),
         "{e}"
     );
+}
+
+/// A recording cut mid-write, as our recorder's writes can leave it: whole lines counted a
+/// second behind, a torn last line, a listed cloud missing or short at the very end.
+#[test]
+fn a_cut_recording_reads_without_its_torn_tail() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = thesis_dir(tmp.path());
+    std::fs::write(
+        dir.join("parameters.txt"),
+        "Cld_instances: 3\nImu_instances: 4\n",
+    )
+    .unwrap();
+    // Torn within the count (parameters.txt written after the line started): dropped with
+    // a warning naming file and line.
+    let (seq, warnings) = read_sequence_with_warnings(tmp.path(), 1).unwrap();
+    assert_eq!((seq.frames.len(), seq.imu.len()), (3, 3));
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("sequence_1/imus_data.txt:4: unterminated last line dropped")),
+        "{warnings:?}"
+    );
+    // NUL bytes after the torn line (a file extended before its data reached the disk).
+    let mut imu = THESIS_IMU.as_bytes().to_vec();
+    imu.extend_from_slice(&[0; 300]);
+    std::fs::write(dir.join("imus_data.txt"), &imu).unwrap();
+    let (seq, warnings) = read_sequence_with_warnings(tmp.path(), 1).unwrap();
+    assert_eq!(seq.imu.len(), 3, "{warnings:?}");
+    assert!(warnings
+        .iter()
+        .any(|w| w.contains("imus_data.txt:4: unterminated")));
+
+    // The last listed cloud is short: dropped with a warning naming index line and file.
+    let full = std::fs::read(dir.join("clouds/cloud_3.pcd")).unwrap();
+    std::fs::write(dir.join("clouds/cloud_3.pcd"), &full[..full.len() - 20]).unwrap();
+    let (seq, warnings) = read_sequence_with_warnings(tmp.path(), 1).unwrap();
+    assert_eq!(seq.frames.len(), 2, "{warnings:?}");
+    assert_eq!(seq.frames[1].cloud, cloud(2.0));
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("clouds_data.txt:3: cloud file")
+                && w.contains("cloud_3.pcd")
+                && w.contains("entry cloud_3 dropped")),
+        "{warnings:?}"
+    );
+    // Missing at the very end (two of them): both dropped, each with a warning.
+    std::fs::write(
+        dir.join("clouds_data.txt"),
+        "cloud_1.pcd2\ncloud_2.pcd35\ncloud_7.pcd68\ncloud_8.pcd 90\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("parameters.txt"),
+        "Cld_instances: 4\nImu_instances: 3\n",
+    )
+    .unwrap();
+    let (seq, warnings) = read_sequence_with_warnings(tmp.path(), 1).unwrap();
+    assert_eq!(seq.frames.len(), 2, "{warnings:?}");
+    for line in [":3: cloud file", ":4: cloud file"] {
+        assert!(
+            warnings
+                .iter()
+                .any(|w| w.contains(line) && w.contains("does not exist")),
+            "{line} in {warnings:?}"
+        );
+    }
 }
 
 #[test]
