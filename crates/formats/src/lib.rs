@@ -1,5 +1,6 @@
 //! maploc-formats: file formats over Read/Write — PCD (PCL's point cloud files), 16-bit depth
-//! PNGs, the thesis sequence layout, TUM trajectories, public RGB-D dataset layouts.
+//! PNGs, the thesis sequence layout (and its crash-safe recorder over [`storage`]), TUM
+//! trajectories, public RGB-D dataset layouts.
 
 pub mod broad_csv;
 pub mod dataset;
@@ -7,4 +8,5 @@ pub mod depth_png;
 pub mod imu_text;
 pub mod pcd;
 pub mod sequence;
+pub mod storage;
 pub mod tum;

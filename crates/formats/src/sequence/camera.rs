@@ -170,6 +170,11 @@ impl DepthCamera {
     /// Writes `depth_camera.txt` (shortest exact decimals; an unbounded range is left out).
     pub fn write(&self, path: impl AsRef<Path>) -> Result<(), SequenceError> {
         let path = path.as_ref();
+        write_synced(path, &self.to_text(path)?)
+    }
+
+    /// The text of `depth_camera.txt`; `path` names the file in the error.
+    pub fn to_text(&self, path: &Path) -> Result<String, SequenceError> {
         if let Err((key, value, want)) = self.check() {
             return Err(SequenceError::Unwritable {
                 path: path.to_owned(),
@@ -188,7 +193,7 @@ impl DepthCamera {
         if self.depth_max_m.is_finite() {
             text.push_str(&format!("depth_max_m: {}\n", self.depth_max_m));
         }
-        write_synced(path, &text)
+        Ok(text)
     }
 
     /// The valid depth as the projection takes it.

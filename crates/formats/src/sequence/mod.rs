@@ -31,10 +31,13 @@
 pub mod camera;
 mod error;
 mod read;
+mod record;
 mod write;
 
 #[cfg(test)]
 mod depth_tests;
+#[cfg(test)]
+mod record_tests;
 #[cfg(test)]
 mod tests;
 
@@ -51,6 +54,7 @@ pub use read::{
     read_imu_file_with_warnings, read_origin, read_sequence, read_sequence_with_warnings,
     CloudFormat, FrameEntry, SequenceIndex,
 };
+pub use record::{RecordedCounts, SequenceRecorder};
 pub use write::{
     write_imu_file, write_imu_records, write_origin, write_sequence, SequenceCounts, SequenceWriter,
 };
