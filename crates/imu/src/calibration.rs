@@ -304,6 +304,37 @@ impl ImuCalibration {
     }
 }
 
+/// Limits beyond which a rest recording is taken to have moved (see [`rest_moved`]). They sit
+/// well above a MEMS unit's noise at rest (the PhidgetSpatial 1044 specifies 280 µg and
+/// 0.095 deg/s RMS: 0.003 m/s^2, 0.0017 rad/s) and its turn-on gyro bias (about 0.2 deg/s),
+/// and below a hand's tremor or a rig being carried.
+pub const REST_ACCEL_STD_MAX_MPS2: f64 = 0.05;
+pub const REST_GYRO_STD_MAX_RPS: f64 = 0.01;
+pub const REST_GYRO_MEAN_MAX_RPS: f64 = 0.05;
+
+/// Why the rest recording looks like the rig moved (so its gravity and gyro bias are off),
+/// or `None` when it looks still.
+pub fn rest_moved(rest: &RestCalibration) -> Option<String> {
+    let mut why = Vec::new();
+    let a = rest.accel_std.max();
+    if a > REST_ACCEL_STD_MAX_MPS2 {
+        why.push(format!(
+            "accelerometer std {a:.3} m/s^2 > {REST_ACCEL_STD_MAX_MPS2}"
+        ));
+    }
+    let g = rest.gyro_std.max();
+    if g > REST_GYRO_STD_MAX_RPS {
+        why.push(format!("gyro std {g:.4} rad/s > {REST_GYRO_STD_MAX_RPS}"));
+    }
+    let m = rest.gyro_bias.norm();
+    if m > REST_GYRO_MEAN_MAX_RPS {
+        why.push(format!(
+            "mean rotation rate {m:.3} rad/s > {REST_GYRO_MEAN_MAX_RPS}"
+        ));
+    }
+    (!why.is_empty()).then(|| why.join(", "))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -505,5 +536,40 @@ mod tests {
             e.starts_with("cal.toml: not a calibration file") && e.contains("sauce"),
             "{e}"
         );
+    }
+}
+
+#[cfg(test)]
+mod rest_moved_tests {
+    use super::*;
+    use maploc_geom::MonoTime;
+    use nalgebra::UnitQuaternion;
+
+    fn rest(shake: f64, spin: f64) -> RestCalibration {
+        let records: Vec<ImuRecord> = (0..500)
+            .map(|i| {
+                // Deterministic, zero-mean, std ~ amplitude / sqrt(2).
+                let w = (i as f64 * 0.7).sin();
+                ImuRecord {
+                    sample: ImuSample {
+                        t: MonoTime(i * 4_000_000),
+                        accel: Vector3::new(0.003 * w + shake * w, -0.003 * w, 9.81),
+                        gyro: Vector3::new(0.0017 * w, spin, -0.0017 * w),
+                        mag: None,
+                    },
+                    orientation: UnitQuaternion::identity(),
+                }
+            })
+            .collect();
+        rest_calibration(&records).unwrap()
+    }
+
+    #[test]
+    fn a_still_rig_passes_and_shaking_or_turning_is_named() {
+        assert_eq!(rest_moved(&rest(0.0, 0.0)), None);
+        let shaken = rest_moved(&rest(0.2, 0.0)).unwrap();
+        assert!(shaken.contains("accelerometer std"), "{shaken}");
+        let turning = rest_moved(&rest(0.0, 0.2)).unwrap();
+        assert!(turning.contains("mean rotation rate 0.200"), "{turning}");
     }
 }

@@ -43,6 +43,8 @@ enum Command {
     /// The live localizer: sources -> localizer -> the pose to the flight controller over UDP
     /// MAVLink 2.
     Run(cmd::run::RunArgs),
+    /// Capture a sequence in the thesis layout (devices, simulator or a recording), crash-safe.
+    Record(cmd::record::RecordArgs),
     /// Simulate a room and a figure-eight flight, localize it in both modes, evaluate.
     Demo(cmd::demo::DemoArgs),
     /// Per-stage timings on a simulated frame and map, to size a companion computer.
@@ -58,8 +60,9 @@ fn main() -> std::process::ExitCode {
     // The host monotonic clock counts from its first reading: make that the process start.
     maploc_devices::clock::host_now();
     let cli = Cli::parse();
-    // The daemon's stdout is the journal: it must not die with a reader that went away.
-    if !matches!(cli.command, Command::Run(_)) {
+    // The daemon's (and the recorder's) stdout is the journal: it must not die with a reader
+    // that went away.
+    if !matches!(cli.command, Command::Run(_) | Command::Record(_)) {
         die_quietly_on_closed_stdout();
     }
     init_logging(cli.verbose);
@@ -72,6 +75,7 @@ fn main() -> std::process::ExitCode {
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Replay(a) => cmd::replay::run(a),
         Command::Run(a) => cmd::run::run(a),
+        Command::Record(a) => cmd::record::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Devices(a) => cmd::devices::run(a),

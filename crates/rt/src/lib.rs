@@ -12,6 +12,7 @@ pub mod latency;
 mod loops;
 pub mod paced;
 pub mod paced_trace;
+pub mod record;
 pub mod resume;
 pub mod slot;
 

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod import;
 pub mod map;
 pub mod map_build;
+pub mod record;
 pub mod register;
 pub mod replay;
 pub mod run;
