@@ -8,6 +8,7 @@ mod import_build;
 mod layers;
 mod map_prepare;
 mod pcl_oracle;
+mod record_cli;
 mod register_cli;
 mod run_daemon;
 mod sensors_cli;

@@ -631,3 +631,59 @@ fn bad_arguments_are_one_clear_line() {
         assert_eq!(e.trim_end().lines().count(), 1, "one line: {e}");
     }
 }
+
+#[test]
+fn a_full_disk_stops_the_recording_cleanly_while_odometry_keeps_its_rate() {
+    let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("rec");
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    // 160x120 clouds are ~0.1 MB: 2.5 MB takes the first sync (0.5 s) and fills in the next.
+    let mut child = spawn_run(
+        &[
+            "--source",
+            "sim",
+            "--sim-duration",
+            "3",
+            "--sim-resolution",
+            "160x120",
+            "--record",
+            out_dir.to_str().unwrap(),
+            "--record-byte-budget",
+            "2500000",
+        ],
+        socket.local_addr().unwrap(),
+    );
+    let (s, out) = collect(&mut child, &socket, Duration::from_secs(60), |_, _| {});
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let stops: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("recording stopped"))
+        .collect();
+    assert_eq!(stops.len(), 1, "one clear line:\n{stderr}");
+    assert!(stops[0].contains("no space left on device"), "{}", stops[0]);
+    assert!(stdout.contains("STOPPED EARLY"), "{stdout}");
+    // ODOMETRY after the stop, at its 50 Hz, counted on its own stamps.
+    let stop_s: f64 = stops[0]
+        .split("host t = ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    let after: Vec<f64> = s
+        .odometry
+        .iter()
+        .map(|(_, o)| o.time_usec as f64 * 1e-6)
+        .filter(|&t| t > stop_s)
+        .collect();
+    let span = after.last().unwrap() - after[0];
+    assert!(span > 1.5, "{span} s of ODOMETRY after the stop");
+    let rate = (after.len() - 1) as f64 / span;
+    assert!(rate >= 45.0, "{rate} ODOMETRY per second after the stop");
+    // What was written stays readable.
+    let (seq, _) = maploc_formats::sequence::read_sequence_with_warnings(&out_dir, 1).unwrap();
+    assert!(!seq.imu.is_empty(), "the synced part of the recording");
+}

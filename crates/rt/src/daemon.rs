@@ -34,6 +34,7 @@ use crate::counters::Counters;
 use crate::loops::{
     cloud_loop, depth_loop, imu_loop, link_loop, CloudIo, ImuLoop, ToLink, FRAME_BUFFERS,
 };
+use crate::record::{FrameTap, ImuTap};
 use crate::resume::PersistedState;
 use crate::slot::LatestSlot;
 
@@ -83,6 +84,9 @@ pub struct Parts<I, D, F: FrameFilter, R: Registrar> {
     /// Where the IMU thread hands its state about once a second, for a restart to resume from
     /// (never waited on: a full channel skips that second).
     pub persist: Option<Sender<PersistedState>>,
+    /// Recording while localizing (`run --record`): the IMU thread offers each sample with
+    /// its orientation, the depth thread each frame; neither ever waits for the writer.
+    pub record: Option<(ImuTap, FrameTap)>,
 }
 
 /// Runs until `stop` is set or the IMU source ends. A panic in any thread sets `stop` (see
@@ -108,7 +112,9 @@ where
         link,
         frames,
         persist,
+        record,
     } = parts;
+    let (record_imu, record_frames) = record.unzip();
     let (imu_core, cloud_core) = affinity::placement(&params.run, affinity::available_cores());
     let mut placement = Placement::default();
     if imu_core.is_none() {
@@ -145,6 +151,7 @@ where
                             decimation,
                             persist,
                             persist_every: params.imu_rate_hz.round().max(1.0) as u64,
+                            record: record_imu,
                         },
                         stop,
                         counters,
@@ -160,7 +167,15 @@ where
                 let size = params.frame_size;
                 move || {
                     counters.register_thread(1);
-                    depth_loop(depth_source, &slot, &returned_rx, size, stop, counters)
+                    depth_loop(
+                        depth_source,
+                        &slot,
+                        &returned_rx,
+                        record_frames,
+                        size,
+                        stop,
+                        counters,
+                    )
                 }
             })
             .expect("spawn the depth thread");

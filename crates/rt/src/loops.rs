@@ -23,6 +23,7 @@ use maploc_link::{
 
 use crate::counters::{state_code, Counters};
 use crate::daemon::Ended;
+use crate::record::{FrameTap, ImuTap};
 use crate::resume::{unix_now_s, PersistedState};
 use crate::slot::LatestSlot;
 
@@ -53,6 +54,7 @@ pub(crate) struct ImuLoop<I> {
     pub(crate) decimation: u32,
     pub(crate) persist: Option<Sender<PersistedState>>,
     pub(crate) persist_every: u64,
+    pub(crate) record: Option<ImuTap>,
 }
 
 pub(crate) fn link_state(had_fix: bool, s: TrackingState) -> LinkState {
@@ -160,10 +162,14 @@ pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &C
         };
         handle_due(&mut l, &mut pending, sample.t, n == 0, &mut fixes, c);
         let orientation = l.madgwick.update(&sample);
-        let estimate = l.side.on_imu(&ImuRecord {
+        let record = ImuRecord {
             sample,
             orientation,
-        });
+        };
+        let estimate = l.side.on_imu(&record);
+        if let Some(tap) = l.record.as_mut() {
+            tap.offer(&record);
+        }
         n += 1;
         c.imu_samples.fetch_add(1, Ordering::Relaxed);
         let state = link_state(fixes.had_fix, estimate.state);
@@ -208,6 +214,7 @@ pub(crate) fn depth_loop<D: DepthSource>(
     mut source: D,
     slot: &LatestSlot<DepthFrame>,
     returned: &Receiver<DepthFrame>,
+    mut record: Option<FrameTap>,
     (width, height): (u32, u32),
     stop: &AtomicBool,
     c: &Counters,
@@ -227,6 +234,9 @@ pub(crate) fn depth_loop<D: DepthSource>(
         match source.next_frame(FRAME_WAIT, &mut buffer) {
             Ok(()) => {
                 c.frames_read.fetch_add(1, Ordering::Relaxed);
+                if let Some(tap) = record.as_mut() {
+                    tap.offer(&buffer);
+                }
                 if let Some(old) = slot.offer(buffer) {
                     c.frames_dropped.fetch_add(1, Ordering::Relaxed);
                     pool.give_back(old);

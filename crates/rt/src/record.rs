@@ -34,7 +34,7 @@ pub const IMU_QUEUE: usize = 2048;
 pub const FRAME_BUFFERS: usize = 8;
 /// Longest time appended entries stay in memory before they are written and synced.
 pub const SYNC_EVERY: Duration = Duration::from_millis(500);
-/// How often `parameters.txt` is rewritten.
+/// How often `parameters.txt` is rewritten (after every other sync).
 pub const PARAMETERS_EVERY: Duration = Duration::from_secs(1);
 
 /// What to record and where.
@@ -288,8 +288,9 @@ impl Writer {
             self.counters.stopped.store(true, Ordering::SeqCst);
             let c = self.rec.synced();
             (self.log)(&format!(
-                "recording stopped: {e}; localization goes on; the {} frames and {} IMU \
-                 samples synced to {} stay readable",
+                "recording stopped (host t = {:.3} s): {e}; localization goes on; the {} frames \
+                 and {} IMU samples synced to {} stay readable",
+                maploc_devices::clock::host_now().0 as f64 * 1e-9,
                 c.frames,
                 c.imu,
                 self.rec.dir().display()
@@ -348,10 +349,12 @@ impl Writer {
             if last_sync.elapsed() >= SYNC_EVERY {
                 self.sync()?;
                 last_sync = Instant::now();
-            }
-            if last_params.elapsed() >= PARAMETERS_EVERY {
-                self.rec.write_parameters()?;
-                last_params = Instant::now();
+                // Right after a sync, so the count covers everything on the disk: the files
+                // are ahead of it by at most the syncs until the next rewrite.
+                if last_params.elapsed() >= PARAMETERS_EVERY - SYNC_EVERY / 2 {
+                    self.rec.write_parameters()?;
+                    last_params = Instant::now();
+                }
             }
             if last_log.elapsed() >= Duration::from_secs(1) {
                 let c = &self.counters;

@@ -81,6 +81,7 @@ fn the_daemon_loops_allocate_nothing_per_sample_or_frame() {
         frames,
         // Kept full (never drained): the IMU thread's try_send must not allocate either way.
         persist: Some(persist_tx),
+        record: None,
     };
     let daemon = DaemonParams {
         run: maploc_rt::RunParams {

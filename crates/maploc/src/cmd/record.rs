@@ -369,3 +369,52 @@ mod devices {
         )
     }
 }
+
+/// `run --record OUT_DIR`: the recorder for the daemon's threads, into the first free
+/// `OUT_DIR/sequence_<n>/` (a restarted service starts a new sequence instead of failing).
+/// The rest recording is the one the localizer started from (host clock).
+pub fn start_for_run(
+    out_dir: &std::path::Path,
+    format: DepthFormatArg,
+    byte_budget: Option<u64>,
+    cfg: &Config,
+    origin: Pose,
+    rest: Vec<ImuRecord>,
+    frame_size: (u32, u32),
+) -> anyhow::Result<record::Recorder> {
+    let sequence = (1..)
+        .find(|n| {
+            !maploc_formats::sequence::sequence_dir(out_dir, *n)
+                .join(maploc_formats::sequence::files::CLOUDS)
+                .exists()
+        })
+        .unwrap_or(1);
+    let params = RecordParams {
+        map_dir: out_dir.to_owned(),
+        sequence,
+        format: format.into(),
+        range: cfg.camera.depth_range,
+        rest_s: 0.0,
+        origin: Some(origin),
+        frame_size,
+        given_rest: rest,
+    };
+    let dir = maploc_formats::sequence::sequence_dir(out_dir, sequence);
+    let recorder = record::start(params, storage(byte_budget), |line| {
+        eprintln!("run: record: {line}")
+    })
+    .with_context(|| format!("starting the recording in {}", dir.display()))?;
+    println!("run: recording to {}", dir.display());
+    Ok(recorder)
+}
+
+/// The source's rest recording on the host clock of a paced source.
+pub fn rest_on_host(rest: &[ImuRecord], imu: &[ImuRecord], pacer: &Pacer) -> Vec<ImuRecord> {
+    rest_before(rest, imu)
+        .into_iter()
+        .map(|mut r| {
+            r.sample.t = pacer.stamp(r.sample.t);
+            r
+        })
+        .collect()
+}

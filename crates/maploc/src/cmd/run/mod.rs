@@ -88,6 +88,15 @@ pub struct RunArgs {
     /// `sim` source: kidnap the rig at T seconds.
     #[arg(long, value_name = "T")]
     pub sim_kidnap: Option<f64>,
+    /// Record while localizing, into the first free OUT_DIR/sequence_<n>/ (as `maploc record`).
+    #[arg(long, value_name = "OUT_DIR")]
+    pub record: Option<PathBuf>,
+    /// How `--record` stores frames.
+    #[arg(long, value_enum, default_value = "pcd")]
+    pub record_depth_format: crate::cmd::record::DepthFormatArg,
+    /// Testing: `--record`'s disk is full after this many bytes.
+    #[arg(long, hide = true)]
+    pub record_byte_budget: Option<u64>,
 }
 
 /// Set by SIGINT / SIGTERM and by a panic in any thread.
@@ -241,7 +250,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let depth = depth_frames_of(&rec.seq).map_err(|e| anyhow::anyhow!("{}: {e}", rec.name))?;
     let frame_size = depth.first().map_or((640, 480), |f| (f.width, f.height));
-    let daemon = Daemon::start(&cfg, &params, &rec.seq, &rec.map, imu_rate_hz, frame_size)?;
+    let mut daemon = Daemon::start(&cfg, &params, &rec.seq, &rec.map, imu_rate_hz, frame_size)?;
     let mut t0 = imu[0]
         .sample
         .t
@@ -250,6 +259,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         t0 = t0.min(plan.first_event);
     }
     let pacer = Pacer::starting_in(Duration::from_millis(200), t0, args.speed);
+    daemon.record_rest = crate::cmd::record::rest_on_host(&rec.seq.calibration, imu, &pacer);
     println!(
         "run: clock: recording t = {} ns is host t = {} ns ({}, speed {})",
         t0.0, pacer.start.0, rec.name, args.speed
@@ -271,6 +281,9 @@ struct Daemon {
     frames: OutputFrames,
     link: UdpLink,
     params: DaemonParams,
+    /// For `--record`: the start pose and the rest recording (host clock) it started from.
+    record_origin: maploc_geom::Pose,
+    record_rest: Vec<maploc_geom::ImuRecord>,
 }
 
 impl Daemon {
@@ -343,6 +356,8 @@ impl Daemon {
             cloud_side,
             frames,
             link,
+            record_origin: seq.origin,
+            record_rest: seq.calibration.clone(),
             params: DaemonParams {
                 run: cfg.run,
                 link: cfg.mavlink.clone(),
@@ -374,6 +389,22 @@ impl Daemon {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("creating the state directory {}", dir.display()))?;
         }
+        let recorder = match &args.record {
+            Some(dir) => Some(crate::cmd::record::start_for_run(
+                dir,
+                args.record_depth_format,
+                args.record_byte_budget,
+                cfg,
+                self.record_origin,
+                self.record_rest,
+                self.params.frame_size,
+            )?),
+            None => None,
+        };
+        let (record, record_writer) = match recorder {
+            Some(r) => (Some((r.imu, r.frames)), Some(r.writer)),
+            None => (None, None),
+        };
         let parts = Parts {
             imu_source,
             depth_source,
@@ -383,6 +414,7 @@ impl Daemon {
             link: self.link,
             frames: self.frames,
             persist: state_dir.map(|_| persist_tx),
+            record,
         };
         let deadline = args
             .duration
@@ -408,6 +440,14 @@ impl Daemon {
             eprintln!("run: warning: {w}");
         }
         print_summary(&counters, &placement, &ended, started.elapsed());
+        if let Some(w) = record_writer {
+            // The threads are gone with their taps: the writer finishes its last batch.
+            let s = maploc_rt::record::wait(w);
+            for w in &s.warnings {
+                eprintln!("run: record: warning: {w}");
+            }
+            println!("run summary: {}", s.line());
+        }
         Ok(())
     }
 }
