@@ -198,7 +198,15 @@ fn a_finished_recording_counts_every_line_and_replays() {
     let d = tmp.path().to_str().unwrap();
     let out = stdout_ok(&maploc(
         &[
-            &["record", d, "--depth-format", "png", "--duration", "1.5"],
+            &[
+                "record",
+                d,
+                "--depth-format",
+                "png",
+                "--duration",
+                "1.5",
+                "--traces",
+            ],
             SIM,
         ]
         .concat(),
@@ -206,6 +214,7 @@ fn a_finished_recording_counts_every_line_and_replays() {
     assert!(out.contains("record summary: recorded"), "{out}");
     let dir = tmp.path().join("sequence_1");
     assert!(dir.join("depth_camera.txt").is_file());
+    check_synthetic_trace(&dir);
     let (imu, frames) = check_cut_folder(tmp.path(), "finished");
     let params = std::fs::read_to_string(dir.join("parameters.txt")).unwrap();
     assert_eq!(
@@ -284,6 +293,7 @@ fn a_power_cut_at_20_seeded_moments_keeps_only_synced_data_and_it_reads_and_repl
             origin: Some(seq.origin),
             frame_size,
             given_rest: Vec::new(),
+            traces: false,
         },
         Arc::new(fs.clone()),
         |line| eprintln!("record: {line}"),
@@ -348,5 +358,33 @@ fn a_power_cut_at_20_seeded_moments_keeps_only_synced_data_and_it_reads_and_repl
                 s.spawn(move || replay_ok(dir, what));
             }
         });
+    }
+}
+
+/// `--traces` without a device: the trace decodes, through the real driver, to the recorded
+/// samples.
+fn check_synthetic_trace(dir: &Path) {
+    use maploc_devices::phidget::{PhidgetConfig, PhidgetImu, Trace, TraceTransport};
+    use maploc_devices::ImuSource;
+    let trace = Trace::load(&dir.join("phidget_trace.txt")).unwrap();
+    let recorded = maploc_formats::sequence::read_imu_file(dir.join("imus_data.txt")).unwrap();
+    let cfg = PhidgetConfig {
+        zero_gyro: false,
+        ..PhidgetConfig::default()
+    };
+    let mut imu = PhidgetImu::open(TraceTransport::new(trace), cfg).unwrap();
+    let mut decoded = Vec::new();
+    while let Ok(s) = imu.next_sample(Duration::from_secs(1)) {
+        decoded.push(s);
+    }
+    assert_eq!(
+        decoded.len(),
+        recorded.len(),
+        "one sample per recorded line"
+    );
+    for (d, r) in decoded.iter().zip(&recorded) {
+        // The 1044_1 sends float32: the values come back to float precision.
+        assert!((d.accel - r.sample.accel).norm() < 1e-4, "{d:?} vs {r:?}");
+        assert!((d.gyro - r.sample.gyro).norm() < 1e-5, "{d:?} vs {r:?}");
     }
 }

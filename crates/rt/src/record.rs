@@ -55,6 +55,56 @@ pub struct RecordParams {
     /// A rest recording made before (host clock), written as `imu_calibration.txt` when
     /// `rest_s` is 0 (`run --record`: the one the localizer started from).
     pub given_rest: Vec<ImuRecord>,
+    /// Also record the raw HID traffic handed to [`Recorder::trace`] (`phidget_trace.txt`).
+    pub traces: bool,
+}
+
+/// Largest HID report kept whole (full-speed USB interrupt reports are at most 64 bytes).
+pub const REPORT_MAX: usize = 64;
+
+/// One HID event on its way to the writer (fixed size but for the rare attach).
+#[derive(Clone, Debug)]
+pub enum TraceItem {
+    Attach(MonoTime, maploc_devices::phidget::HidDeviceInfo),
+    Report {
+        t: MonoTime,
+        out: bool,
+        len: usize,
+        bytes: [u8; REPORT_MAX],
+    },
+    Detach(MonoTime),
+}
+
+/// The HID transport's end of the recorder (`--traces`): events are copied, never waited on.
+pub struct TraceTap {
+    tx: Sender<TraceItem>,
+    counters: Arc<RecordCounters>,
+}
+
+impl TraceTap {
+    pub fn offer(&mut self, t: MonoTime, e: maploc_devices::phidget::TraceEventRef<'_>) {
+        use maploc_devices::phidget::TraceEventRef as E;
+        let item = match e {
+            E::Attach(info) => TraceItem::Attach(t, info.clone()),
+            E::Detach => TraceItem::Detach(t),
+            E::In(b) | E::Out(b) => {
+                let len = b.len().min(REPORT_MAX);
+                let mut bytes = [0; REPORT_MAX];
+                bytes[..len].copy_from_slice(&b[..len]);
+                TraceItem::Report {
+                    t,
+                    out: matches!(e, E::Out(_)),
+                    len,
+                    bytes,
+                }
+            }
+        };
+        if let Err(TrySendError::Full(_)) = self.tx.try_send(item) {
+            self.counters
+                .reports_dropped
+                .fetch_add(1, Ordering::Relaxed);
+        }
+    }
 }
 
 /// What the taps and the writer count, read by the status line and the summary.
@@ -68,6 +118,8 @@ pub struct RecordCounters {
     pub frames_dropped: AtomicU64,
     /// Frames captured before the recording's zero (during the rest segment), not recorded.
     pub frames_before_start: AtomicU64,
+    /// HID reports not traced because the writer was behind (`--traces`).
+    pub reports_dropped: AtomicU64,
     pub bytes_written: AtomicU64,
     /// Set when a write failed and the recording stopped.
     pub stopped: AtomicBool,
@@ -183,6 +235,8 @@ impl FrameTap {
 pub struct Recorder {
     pub imu: ImuTap,
     pub frames: FrameTap,
+    /// With `traces`: for the HID transport (a `TeeTransport` sink).
+    pub trace: Option<TraceTap>,
     pub counters: Arc<RecordCounters>,
     pub writer: JoinHandle<RecordSummary>,
 }
@@ -212,7 +266,13 @@ pub fn start(
     if let Some(o) = &params.origin {
         rec.write_origin(o)?;
     }
+    if params.traces {
+        rec.with_trace(
+            "# maploc record: the raw PhidgetSpatial HID traffic (maploc_devices::phidget::trace)\n",
+        )?;
+    }
     let counters = Arc::new(RecordCounters::default());
+    let (trace_tx, trace_rx) = bounded(IMU_QUEUE);
     let (imu_tx, imu_rx) = bounded(IMU_QUEUE);
     let (frame_tx, frame_rx) = bounded(FRAME_BUFFERS);
     let (free_tx, free_rx) = bounded(FRAME_BUFFERS);
@@ -238,12 +298,18 @@ pub fn start(
         counters: counters.clone(),
         imu: imu_rx,
         frames: frame_rx,
+        traces: trace_rx,
+        trace_line: String::with_capacity(256),
         free: free_tx,
         rest: Vec::new(),
         first_imu: None,
         warnings: Vec::new(),
         log: Box::new(log),
     };
+    let trace = writer.params.traces.then(|| TraceTap {
+        tx: trace_tx,
+        counters: counters.clone(),
+    });
     let handle = std::thread::Builder::new()
         .name("maploc-record".into())
         .spawn(move || writer.run())
@@ -263,6 +329,7 @@ pub fn start(
             counters: counters.clone(),
             off: false,
         },
+        trace,
         counters,
         writer: handle,
     })
@@ -274,6 +341,8 @@ struct Writer {
     counters: Arc<RecordCounters>,
     imu: Receiver<ImuRecord>,
     frames: Receiver<DepthFrame>,
+    traces: Receiver<TraceItem>,
+    trace_line: String,
     free: Sender<DepthFrame>,
     rest: Vec<ImuRecord>,
     first_imu: Option<MonoTime>,
@@ -321,7 +390,10 @@ impl Writer {
         let (mut imu_open, mut frames_open) = (true, true);
         let mut dropped_logged = (0, 0);
         while imu_open || frames_open {
-            // Every IMU record first: a slow writer drops frames, not samples.
+            // Every IMU record (and HID report) first: a slow writer drops frames, not samples.
+            while let Ok(item) = self.traces.try_recv() {
+                self.on_trace(&item);
+            }
             loop {
                 match self.imu.try_recv() {
                     Ok(r) => self.on_imu(r)?,
@@ -371,6 +443,9 @@ impl Writer {
                 }
                 last_log = Instant::now();
             }
+        }
+        while let Ok(item) = self.traces.try_recv() {
+            self.on_trace(&item);
         }
         if self.rec.zero().is_none() {
             // Stopped during the rest segment: what there is of it still counts.
@@ -438,6 +513,21 @@ impl Writer {
             Err(e) => self.warnings.push(format!("no rest recording: {e}")),
         }
         self.rec.write_calibration(&self.rest)
+    }
+
+    fn on_trace(&mut self, item: &TraceItem) {
+        use maploc_devices::phidget::TraceEventRef as E;
+        self.trace_line.clear();
+        match item {
+            TraceItem::Attach(t, info) => E::Attach(info).write_line(*t, &mut self.trace_line),
+            TraceItem::Detach(t) => E::Detach.write_line(*t, &mut self.trace_line),
+            TraceItem::Report { t, out, len, bytes } => {
+                let b = &bytes[..*len];
+                let e = if *out { E::Out(b) } else { E::In(b) };
+                e.write_line(*t, &mut self.trace_line);
+            }
+        }
+        self.rec.append_trace(&self.trace_line);
     }
 
     fn on_frame(&mut self, mut f: DepthFrame) -> Result<(), SequenceError> {

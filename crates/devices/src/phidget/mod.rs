@@ -18,7 +18,7 @@ pub mod transport;
 pub use convert::ImuMounting;
 pub use driver::{PhidgetConfig, PhidgetImu, PhidgetStats, Session};
 pub use protocol::{FirmwareVersion, Layout, PrecisionMode, PHIDGETS_VID, SPATIAL_PID};
-pub use trace::{Trace, TraceEvent, TraceTransport};
+pub use trace::{TeeTransport, Trace, TraceEvent, TraceEventRef, TraceTransport};
 pub use transport::{HidDeviceInfo, HidTransport, ReadOutcome, TransportError};
 
 #[cfg(test)]

@@ -456,6 +456,96 @@ impl<T: HidTransport> HidTransport for RecordingTransport<T> {
     }
 }
 
+/// One event of the traffic, borrowed: what [`TeeTransport`] hands on.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum TraceEventRef<'a> {
+    Attach(&'a HidDeviceInfo),
+    Out(&'a [u8]),
+    In(&'a [u8]),
+    Detach,
+}
+
+impl TraceEventRef<'_> {
+    /// Appends the event's trace line (`<t_ns> ...`, newline included), the format
+    /// [`Trace::parse`] reads.
+    pub fn write_line(&self, t: MonoTime, out: &mut String) {
+        let _ = match self {
+            TraceEventRef::Attach(i) => writeln!(
+                out,
+                "{} attach release=0x{:04x} serial={} in={} out={}",
+                t.0,
+                i.release,
+                i.serial.as_deref().unwrap_or("-"),
+                i.in_len,
+                i.out_len
+            ),
+            TraceEventRef::In(b) | TraceEventRef::Out(b) => {
+                let kind = if matches!(self, TraceEventRef::In(_)) {
+                    "in"
+                } else {
+                    "out"
+                };
+                let _ = write!(out, "{} {kind} ", t.0);
+                for x in b.iter() {
+                    let _ = write!(out, "{x:02x}");
+                }
+                writeln!(out)
+            }
+            TraceEventRef::Detach => writeln!(out, "{} detach", t.0),
+        };
+    }
+}
+
+/// Hands the traffic of another transport to `sink` as it happens, without keeping it (a
+/// recorder streams it to a file; [`RecordingTransport`] keeps it in memory). Nothing is
+/// allocated per report.
+pub struct TeeTransport<T, F> {
+    pub inner: T,
+    sink: F,
+}
+
+impl<T: HidTransport, F: FnMut(MonoTime, TraceEventRef<'_>) + Send> TeeTransport<T, F> {
+    pub fn new(inner: T, sink: F) -> Self {
+        TeeTransport { inner, sink }
+    }
+}
+
+impl<T: HidTransport, F: FnMut(MonoTime, TraceEventRef<'_>) + Send> HidTransport
+    for TeeTransport<T, F>
+{
+    fn open(&mut self) -> Result<HidDeviceInfo, TransportError> {
+        let info = self.inner.open()?;
+        (self.sink)(self.inner.now(), TraceEventRef::Attach(&info));
+        Ok(info)
+    }
+
+    fn read(&mut self, buf: &mut [u8], timeout: Duration) -> Result<ReadOutcome, TransportError> {
+        let r = self.inner.read(buf, timeout);
+        match &r {
+            Ok(ReadOutcome::Report { len, t }) => (self.sink)(*t, TraceEventRef::In(&buf[..*len])),
+            Err(TransportError::Disconnected(_)) => {
+                (self.sink)(self.inner.now(), TraceEventRef::Detach)
+            }
+            _ => {}
+        }
+        r
+    }
+
+    fn write(&mut self, report: &[u8]) -> Result<(), TransportError> {
+        self.inner.write(report)?;
+        (self.sink)(self.inner.now(), TraceEventRef::Out(report));
+        Ok(())
+    }
+
+    fn close(&mut self) {
+        self.inner.close();
+    }
+
+    fn now(&self) -> MonoTime {
+        self.inner.now()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -572,5 +662,29 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("/nonexistent/x.trace: cannot read"), "{e}");
+    }
+
+    #[test]
+    fn a_tee_streams_the_lines_a_trace_parses_back_to_the_same_events() {
+        let original = Trace::parse(TEXT, "hs").unwrap();
+        let mut text = String::new();
+        let mut tee = TeeTransport::new(TraceTransport::new(original.clone()), |t, e| {
+            TraceEventRef::write_line(&e, t, &mut text)
+        });
+        tee.open().unwrap();
+        tee.write(&[2, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+        let mut buf = [0u8; 64];
+        assert!(matches!(
+            tee.read(&mut buf, Duration::from_secs(10)),
+            Ok(ReadOutcome::Report { len: 4, .. })
+        ));
+        assert!(
+            tee.read(&mut buf, Duration::from_secs(10)).is_err(),
+            "detach"
+        );
+        drop(tee);
+        let again = Trace::parse(&text, "tee").unwrap();
+        let ev = |t: &Trace| t.lines.iter().map(|l| l.event.clone()).collect::<Vec<_>>();
+        assert_eq!(ev(&again), ev(&original), "{text}");
     }
 }

@@ -15,6 +15,7 @@
 //!     imu_calibration.txt         the rest recording, same lines as imus_data.txt
 //!     imu_calibration_params.txt  `Imu_instances: <M>`
 //!     groundtruth.txt             ours, optional: TUM `t_s tx ty tz qx qy qz qw`, t_map_imu
+//!     phidget_trace.txt           ours, optional (`record --traces`): raw HID reports
 //! ```
 //!
 //! Times are milliseconds on the sequence clock (zero = first sample of either sensor; the
@@ -71,6 +72,8 @@ pub mod files {
     pub const CALIBRATION_PARAMS: &str = "imu_calibration_params.txt";
     pub const GROUND_TRUTH: &str = "groundtruth.txt";
     pub const DEPTH_CAMERA: &str = "depth_camera.txt";
+    /// Ours, optional: the raw PhidgetSpatial HID traffic (maploc-devices' trace format).
+    pub const PHIDGET_TRACE: &str = "phidget_trace.txt";
 }
 
 /// `<map_dir>/sequence_<n>`.

@@ -69,6 +69,8 @@ pub struct SequenceRecorder {
     zero: Option<MonoTime>,
     clouds: IndexFile,
     imus: IndexFile,
+    /// `phidget_trace.txt`, when the raw HID traffic is recorded too.
+    trace: Option<IndexFile>,
     /// Cloud files written since the last sync, and their paths.
     unsynced: Vec<(PathBuf, Box<dyn StorageFile>)>,
     /// Frames and IMU lines appended (the next indices) and synced (the counts).
@@ -141,6 +143,7 @@ impl SequenceRecorder {
             zero: None,
             clouds,
             imus,
+            trace: None,
             unsynced: Vec::new(),
             frames: 0,
             imu: 0,
@@ -156,6 +159,32 @@ impl SequenceRecorder {
 
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+
+    /// Creates `phidget_trace.txt` (durably) for [`SequenceRecorder::append_trace`].
+    pub fn with_trace(&mut self, header: &str) -> Result<(), SequenceError> {
+        let path = self.dir.join(files::PHIDGET_TRACE);
+        let file = self
+            .storage
+            .create(&path)
+            .map_err(SequenceError::io(&path))?;
+        self.storage
+            .sync_dir(&self.dir)
+            .map_err(SequenceError::io(&self.dir))?;
+        self.trace = Some(IndexFile {
+            path,
+            file,
+            buf: header.to_owned(),
+            lines: 0,
+        });
+        Ok(())
+    }
+
+    /// Appends whole trace lines (on the disk with the next sync).
+    pub fn append_trace(&mut self, lines: &str) {
+        if let Some(t) = self.trace.as_mut() {
+            t.buf.push_str(lines);
+        }
     }
 
     /// Host time that becomes 0 ms; entries are accepted once it is set.
@@ -324,9 +353,13 @@ impl SequenceRecorder {
                 .sync_dir(&self.clouds_dir)
                 .map_err(SequenceError::io(&self.clouds_dir))?;
         }
-        self.bytes += (self.clouds.buf.len() + self.imus.buf.len()) as u64;
+        let trace_len = self.trace.as_ref().map_or(0, |t| t.buf.len());
+        self.bytes += (self.clouds.buf.len() + self.imus.buf.len() + trace_len) as u64;
         self.synced.frames += self.clouds.flush()?;
         self.synced.imu += self.imus.flush()?;
+        if let Some(t) = self.trace.as_mut() {
+            t.flush()?;
+        }
         Ok(self.synced)
     }
 

@@ -217,10 +217,6 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     }
     let depth = depth_frames_of(&seq).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let frame_size = depth.first().map_or((640, 480), |f| (f.width, f.height));
-    let t0 = imu[0].sample.t;
-    let pacer = Pacer::starting_in(Duration::from_millis(100), t0, args.speed);
-    let imu_source = PacedImu::new(&name, imu.iter().map(|r| r.sample).collect(), pacer);
-    let depth_source = PacedDepth::new(&name, depth, pacer);
     let params = RecordParams {
         map_dir: args.out_dir.clone(),
         sequence: args.sequence,
@@ -230,21 +226,72 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         origin: Some(origin.unwrap_or(seq.origin)),
         frame_size,
         given_rest: Vec::new(),
+        // No HID reports here: the trace is made from the recorded samples at the end.
+        traces: false,
     };
-    record_from(&args, params, imu_source, depth_source, frame_size)
+    let recorder = start_recorder(&args, params)?;
+    let t0 = imu[0].sample.t;
+    let pacer = Pacer::starting_in(Duration::from_millis(100), t0, args.speed);
+    let imu_source = PacedImu::new(&name, imu.iter().map(|r| r.sample).collect(), pacer);
+    let depth_source = PacedDepth::new(&name, depth, pacer);
+    let summary = record_from(&args, recorder, imu_source, depth_source, frame_size)?;
+    if args.traces {
+        let path = summary
+            .dir
+            .join(maploc_formats::sequence::files::PHIDGET_TRACE);
+        synthetic_trace(&summary.dir, &path)?;
+        println!(
+            "record: --traces with --source {}: no HID reports exist; {} holds what a \
+             PhidgetSpatial 1044_1 (firmware 0x0505) would have sent for the recorded samples",
+            args.source,
+            path.display()
+        );
+    }
+    Ok(())
 }
 
-/// Runs the recorder on two sources until SIGINT / SIGTERM, `--duration` or the IMU's end.
-fn record_from<I: ImuSource, D: DepthSource>(
-    args: &RecordArgs,
-    params: RecordParams,
-    imu_source: I,
-    depth_source: D,
-    frame_size: (u32, u32),
-) -> anyhow::Result<()> {
-    ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
-        .context("installing the SIGINT / SIGTERM handler")?;
-    let started = Instant::now();
+/// What a PhidgetSpatial 1044_1 would have sent for the recorded IMU lines (times on the
+/// sequence clock), in the trace format: the trace path is exercised without hardware.
+fn synthetic_trace(seq_dir: &std::path::Path, path: &std::path::Path) -> anyhow::Result<()> {
+    use maploc_devices::phidget::tracegen::{append_session, SimDevice};
+    use maploc_devices::phidget::{HidDeviceInfo, PhidgetConfig, Trace};
+    let imus = seq_dir.join(maploc_formats::sequence::files::IMUS);
+    let (records, _) = maploc_formats::sequence::read_imu_file_with_warnings(&imus)
+        .with_context(|| format!("reading back {}", imus.display()))?;
+    let samples: Vec<_> = records.iter().map(|r| r.sample).collect();
+    let mut trace = Trace {
+        name: path.display().to_string(),
+        lines: Vec::new(),
+    };
+    let dev = SimDevice {
+        info: HidDeviceInfo {
+            release: 0x0505,
+            serial: None,
+            in_len: 57,
+            out_len: 25,
+            path: "synthetic".into(),
+        },
+        counter_start_ms: 0,
+        latency_ns: 0,
+        mag_every_other: false,
+    };
+    let attach = samples.first().map_or(maploc_geom::MonoTime::ZERO, |s| s.t);
+    // No gyro zeroing: the driver would discard the 2 s after it.
+    let cfg = PhidgetConfig {
+        zero_gyro: false,
+        ..PhidgetConfig::default()
+    };
+    append_session(&mut trace, attach, &dev, &cfg, &samples).map_err(anyhow::Error::msg)?;
+    let text = format!(
+        "# maploc record --traces: synthetic, what a PhidgetSpatial 1044_1 would have sent for \
+         imus_data.txt (no HID device was recorded),\n# to the driver configured with \
+         zero_gyro = false and the default mounting; times on the sequence clock\n{}",
+        trace.to_text()
+    );
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn start_recorder(args: &RecordArgs, params: RecordParams) -> anyhow::Result<record::Recorder> {
     let dir = maploc_formats::sequence::sequence_dir(&params.map_dir, params.sequence);
     let rest_s = params.rest_s;
     let recorder = record::start(params, storage(args.storage_byte_budget), |line| {
@@ -260,6 +307,20 @@ fn record_from<I: ImuSource, D: DepthSource>(
             "no rest recording".to_owned()
         }
     );
+    Ok(recorder)
+}
+
+/// Runs the recorder on two sources until SIGINT / SIGTERM, `--duration` or the IMU's end.
+fn record_from<I: ImuSource, D: DepthSource>(
+    args: &RecordArgs,
+    recorder: record::Recorder,
+    imu_source: I,
+    depth_source: D,
+    frame_size: (u32, u32),
+) -> anyhow::Result<RecordSummary> {
+    ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
+        .context("installing the SIGINT / SIGTERM handler")?;
+    let started = Instant::now();
     let counters = recorder.counters.clone();
     let (imu_n, frame_n) = (AtomicU64::new(0), AtomicU64::new(0));
     let deadline = args
@@ -299,7 +360,7 @@ fn record_from<I: ImuSource, D: DepthSource>(
         record::wait(recorder.writer)
     });
     print_summary(&summary, started.elapsed());
-    Ok(())
+    Ok(summary)
 }
 
 fn print_summary(s: &RecordSummary, took: Duration) {
@@ -329,17 +390,10 @@ mod devices {
     #[cfg(all(feature = "openni2", feature = "hid"))]
     pub fn run(args: &RecordArgs, cfg: &Config, origin: Option<Pose>) -> anyhow::Result<()> {
         use maploc_devices::hid::HidrawTransport;
-        use maploc_devices::phidget::PhidgetImu;
+        use maploc_devices::phidget::{PhidgetImu, TeeTransport};
         use maploc_devices::reconnect::{Backoff, Reconnecting, ThreadSleeper};
         use maploc_devices::xtion::XtionSource;
 
-        let imu = PhidgetImu::open(
-            HidrawTransport::new(cfg.devices.phidget.serial.clone()),
-            cfg.devices.phidget.clone(),
-        )
-        .context("opening the PhidgetSpatial (`maploc devices` says what is plugged in)")?;
-        let depth = XtionSource::open(cfg.devices.xtion.clone())
-            .context("opening the Xtion (`maploc devices` says what is plugged in)")?;
         let mode = &cfg.devices.xtion.mode;
         let frame_size = (mode.width, mode.height);
         let params = RecordParams {
@@ -351,7 +405,23 @@ mod devices {
             origin,
             frame_size,
             given_rest: Vec::new(),
+            traces: args.traces,
         };
+        // First, so that the trace holds the open and configuration handshake too.
+        let mut recorder = start_recorder(args, params)?;
+        let mut trace = recorder.trace.take();
+        let hid = TeeTransport::new(
+            HidrawTransport::new(cfg.devices.phidget.serial.clone()),
+            move |t, e| {
+                if let Some(tap) = trace.as_mut() {
+                    tap.offer(t, e);
+                }
+            },
+        );
+        let imu = PhidgetImu::open(hid, cfg.devices.phidget.clone())
+            .context("opening the PhidgetSpatial (`maploc devices` says what is plugged in)")?;
+        let depth = XtionSource::open(cfg.devices.xtion.clone())
+            .context("opening the Xtion (`maploc devices` says what is plugged in)")?;
         let backoff = Backoff {
             initial: Duration::from_millis(100),
             max: Duration::from_millis(500),
@@ -362,11 +432,12 @@ mod devices {
         imu.set_zero_gyro(false);
         record_from(
             args,
-            params,
+            recorder,
             Reconnecting::new(imu, backoff, ThreadSleeper, 25),
             Reconnecting::new(depth, backoff, ThreadSleeper, 10),
             frame_size,
         )
+        .map(|_| ())
     }
 }
 
@@ -398,6 +469,7 @@ pub fn start_for_run(
         origin: Some(origin),
         frame_size,
         given_rest: rest,
+        traces: false,
     };
     let dir = maploc_formats::sequence::sequence_dir(out_dir, sequence);
     let recorder = record::start(params, storage(byte_budget), |line| {
