@@ -683,7 +683,7 @@ mod tests {
             "detach"
         );
         drop(tee);
-        let again = Trace::parse(&text, "tee").unwrap();
+        let again = Trace::parse(&text, "hs").unwrap();
         let ev = |t: &Trace| t.lines.iter().map(|l| l.event.clone()).collect::<Vec<_>>();
         assert_eq!(ev(&again), ev(&original), "{text}");
     }
