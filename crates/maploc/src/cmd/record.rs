@@ -150,6 +150,7 @@ fn sim_sequence(args: &RecordArgs) -> anyhow::Result<(Sequence, maploc_geom::Poi
         map_points: None,
         ghosting: false,
         ascii: false,
+        phidget_trace: None,
     };
     let mut sc = crate::cmd::simulate::config(&sim_args)?;
     // The simulated rig rests exactly as long as the rest segment asks.
