@@ -19,7 +19,7 @@ use maploc_geom::{ImuRecord, Pose, Sequence};
 use maploc_rt::record::{self, RecordParams, RecordSummary};
 use maploc_rt::{depth_frames_of, PacedDepth, PacedImu, Pacer};
 
-use crate::cmd::simulate::{SceneArg, SimulateArgs, TrajectoryArg};
+use crate::cmd::simulate::{SimulateArgs, TrajectoryArg};
 use crate::config::Config;
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
@@ -131,27 +131,29 @@ pub fn rest_before(rest: &[ImuRecord], imu: &[ImuRecord]) -> Vec<ImuRecord> {
 }
 
 fn sim_sequence(args: &RecordArgs) -> anyhow::Result<(Sequence, maploc_geom::PointCloud)> {
-    let sim_args = SimulateArgs {
-        out_dir: PathBuf::new(),
-        scene: SceneArg::Room,
-        trajectory: args.sim_trajectory,
-        seed: args.sim_seed,
-        duration: args.sim_duration,
-        sequence: 1,
-        tilted_map: false,
-        kidnap: None,
-        origin_error: None,
-        resolution: args.sim_resolution.clone(),
-        rate: 30.0,
-        time_offset_ms: 0.0,
-        no_depth_noise: false,
-        no_imu_noise: false,
-        map_spacing: args.sim_map_spacing,
-        map_points: None,
-        ghosting: false,
-        ascii: false,
-        phidget_trace: None,
-    };
+    // `simulate`'s own defaults for everything not asked here (its flags keep growing).
+    #[derive(clap::Parser)]
+    struct Sim {
+        #[command(flatten)]
+        args: SimulateArgs,
+    }
+    let argv = [
+        "simulate".to_owned(),
+        String::new(),
+        format!(
+            "--trajectory={}",
+            args.sim_trajectory
+                .to_possible_value()
+                .map_or("figure8".into(), |v| v.get_name().to_owned())
+        ),
+        format!("--seed={}", args.sim_seed),
+        format!("--duration={}", args.sim_duration),
+        format!("--resolution={}", args.sim_resolution),
+        format!("--map-spacing={}", args.sim_map_spacing),
+    ];
+    let sim_args = <Sim as clap::Parser>::try_parse_from(argv)
+        .context("the simulator's settings")?
+        .args;
     let mut sc = crate::cmd::simulate::config(&sim_args)?;
     // The simulated rig rests exactly as long as the rest segment asks.
     sc.imu.calibration_s = args.rest.max(0.0);
