@@ -139,7 +139,8 @@ fn sim_sequence(args: &RecordArgs) -> anyhow::Result<(Sequence, maploc_geom::Poi
     }
     let argv = [
         "simulate".to_owned(),
-        String::new(),
+        // Nothing is written there: the flight stays in memory.
+        "unused".to_owned(),
         format!(
             "--trajectory={}",
             args.sim_trajectory
