@@ -11,5 +11,6 @@ mod pcl_oracle;
 mod record_cli;
 mod register_cli;
 mod run_daemon;
+mod run_faults;
 mod sensors_cli;
 mod simulate_cli;

@@ -18,21 +18,21 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use maploc_e2e::{maploc, maploc_binary, stdout_ok};
 
 /// One daemon at a time: each pins its threads, and two would share the cores.
-static ONE_DAEMON: Mutex<()> = Mutex::new(());
+pub(crate) static ONE_DAEMON: Mutex<()> = Mutex::new(());
 
-fn simulate(dir: &Path, extra: &[&str]) {
+pub(crate) fn simulate(dir: &Path, extra: &[&str]) {
     let d = dir.to_str().unwrap();
     let args = [&["simulate", d, "--resolution", "320x240"], extra].concat();
     stdout_ok(&maploc(&args));
 }
 
 #[derive(Default)]
-struct Stream {
-    odometry: Vec<(MavHeader, ODOMETRY_DATA)>,
-    heartbeats: Vec<(MavHeader, HEARTBEAT_DATA)>,
+pub(crate) struct Stream {
+    pub(crate) odometry: Vec<(MavHeader, ODOMETRY_DATA)>,
+    pub(crate) heartbeats: Vec<(MavHeader, HEARTBEAT_DATA)>,
     timesync: Vec<TIMESYNC_DATA>,
     other: usize,
-    undecodable: usize,
+    pub(crate) undecodable: usize,
     daemon: Option<SocketAddr>,
 }
 
@@ -66,7 +66,7 @@ fn spawn_run(args: &[&str], target: SocketAddr) -> Child {
 }
 
 /// Receives until the daemon exits (or `limit`), calling `each` after every datagram.
-fn collect(
+pub(crate) fn collect(
     child: &mut Child,
     socket: &UdpSocket,
     limit: Duration,
@@ -100,7 +100,7 @@ fn collect(
 }
 
 /// `(q_map_local, host ns of recording t, recording t ns)` from the daemon's start lines.
-fn start_lines(stdout: &str) -> (UnitQuaternion<f64>, i64, i64) {
+pub(crate) fn start_lines(stdout: &str) -> (UnitQuaternion<f64>, i64, i64) {
     let line = stdout
         .lines()
         .find(|l| l.contains("q_map_local = ("))
@@ -587,6 +587,10 @@ fn bad_arguments_are_one_clear_line() {
     )
     .unwrap();
     let garbled = format!("trace:{}", trace.display());
+    let good_trace = format!(
+        "trace:{}/traces/sim_int16_1044_0.trace",
+        env!("CARGO_MANIFEST_DIR")
+    );
     for (args, says) in [
         (
             &["run", "--source", "nowhere"][..],
@@ -621,6 +625,26 @@ fn bad_arguments_are_one_clear_line() {
         (
             &["run", "--source", "sim", "--imu-source", garbled.as_str()][..],
             "imu.trace line 3: bad hex",
+        ),
+        (
+            &["run", "--source", "devices", "--fault", "unplug:imu:1:1"][..],
+            "--fault unplug:imu:1:1: scripted faults are for the sequence: and sim sources",
+        ),
+        (
+            &["run", "--source", "sim", "--fault", "unplug:gps:1:1"][..],
+            "unknown device \"gps\"",
+        ),
+        (
+            &[
+                "run",
+                "--source",
+                "sim",
+                "--imu-source",
+                good_trace.as_str(),
+                "--fault",
+                "unplug:imu:1:1",
+            ][..],
+            "--fault unplug:imu:1:1: the IMU comes from a trace (--imu-source)",
         ),
     ] {
         let o = maploc(args);

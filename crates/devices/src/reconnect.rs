@@ -81,6 +81,9 @@ pub enum LinkEvent {
 /// A reconnecting [`ImuSource`] / [`DepthSource`].
 pub struct Reconnecting<S, Z = ThreadSleeper> {
     inner: S,
+    /// The inner source's name for the log lines, copied at the first read so that later
+    /// reads allocate nothing.
+    name: String,
     backoff: Backoff,
     sleeper: Z,
     /// Consecutive timeouts that count as a loss (a device that stops streaming).
@@ -94,6 +97,7 @@ pub struct Reconnecting<S, Z = ThreadSleeper> {
 impl<S: Reopen, Z: Sleeper> Reconnecting<S, Z> {
     pub fn new(inner: S, backoff: Backoff, sleeper: Z, max_timeouts: u32) -> Self {
         Reconnecting {
+            name: String::new(),
             inner,
             backoff,
             sleeper,
@@ -122,7 +126,8 @@ impl<S: Reopen, Z: Sleeper> Reconnecting<S, Z> {
         std::mem::take(&mut self.events)
     }
 
-    fn event(&mut self, name: &str, e: LinkEvent) {
+    fn event(&mut self, e: LinkEvent) {
+        let name = &self.name;
         match &e {
             LinkEvent::Lost { error } => tracing::warn!("{name}: link lost: {error}"),
             LinkEvent::Retrying { attempt, delay } => {
@@ -142,36 +147,33 @@ impl<S: Reopen, Z: Sleeper> Reconnecting<S, Z> {
     }
 
     /// One re-open attempt when down. `Err` = still down.
-    fn ensure_up(&mut self, name: &str) -> Result<(), SourceError> {
+    fn ensure_up(&mut self) -> Result<(), SourceError> {
         if !self.down {
             return Ok(());
         }
         let delay = self.backoff.delay(self.attempt);
         self.attempt += 1;
         let attempt = self.attempt;
-        self.event(name, LinkEvent::Retrying { attempt, delay });
+        self.event(LinkEvent::Retrying { attempt, delay });
         self.sleeper.sleep(delay);
         match self.inner.reopen() {
             Ok(()) => {
                 self.down = false;
                 self.timeouts = 0;
                 self.attempt = 0;
-                self.event(name, LinkEvent::Recovered { attempts: attempt });
+                self.event(LinkEvent::Recovered { attempts: attempt });
                 Ok(())
             }
             Err(SourceError::Ended { device }) => Err(SourceError::Ended { device }),
             Err(error) => {
-                self.event(
-                    name,
-                    LinkEvent::RetryFailed {
-                        attempt,
-                        error: error.clone(),
-                    },
-                );
+                self.event(LinkEvent::RetryFailed {
+                    attempt,
+                    error: error.clone(),
+                });
                 Err(match error {
                     e @ SourceError::Disconnected { .. } => e,
                     other => SourceError::Disconnected {
-                        device: name.to_string(),
+                        device: self.name.clone(),
                         detail: other.to_string(),
                     },
                 })
@@ -180,7 +182,7 @@ impl<S: Reopen, Z: Sleeper> Reconnecting<S, Z> {
     }
 
     /// Book-keeping after a read.
-    fn after<T>(&mut self, name: &str, r: Result<T, SourceError>) -> Result<T, SourceError> {
+    fn after<T>(&mut self, r: Result<T, SourceError>) -> Result<T, SourceError> {
         let Err(e) = &r else {
             self.timeouts = 0;
             return r;
@@ -196,7 +198,7 @@ impl<S: Reopen, Z: Sleeper> Reconnecting<S, Z> {
         if lost {
             self.down = true;
             let error = e.clone();
-            self.event(name, LinkEvent::Lost { error });
+            self.event(LinkEvent::Lost { error });
         }
         r
     }
@@ -208,10 +210,12 @@ impl<S: ImuSource + Reopen, Z: Sleeper> ImuSource for Reconnecting<S, Z> {
     }
 
     fn next_sample(&mut self, timeout: Duration) -> Result<ImuSample, SourceError> {
-        let name = self.inner.name().to_string();
-        self.ensure_up(&name)?;
+        if self.name.is_empty() {
+            self.name = self.inner.name().to_owned();
+        }
+        self.ensure_up()?;
         let r = self.inner.next_sample(timeout);
-        self.after(&name, r)
+        self.after(r)
     }
 }
 
@@ -221,10 +225,12 @@ impl<S: DepthSource + Reopen, Z: Sleeper> DepthSource for Reconnecting<S, Z> {
     }
 
     fn next_frame(&mut self, timeout: Duration, frame: &mut DepthFrame) -> Result<(), SourceError> {
-        let name = self.inner.name().to_string();
-        self.ensure_up(&name)?;
+        if self.name.is_empty() {
+            self.name = self.inner.name().to_owned();
+        }
+        self.ensure_up()?;
         let r = self.inner.next_frame(timeout, frame);
-        self.after(&name, r)
+        self.after(r)
     }
 }
 

@@ -1,8 +1,11 @@
 //! What the threads count, for the status line, the status file and the summary: relaxed
 //! atomics (figures, not synchronisation) and the latency histograms.
 
-use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU64, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicI64, AtomicU64, AtomicU8, Ordering};
 
+use crossbeam_channel::{bounded, Receiver, Sender};
+
+use maploc_geom::MonoTime;
 use maploc_link::LinkState;
 
 use crate::latency::Histogram;
@@ -34,6 +37,18 @@ pub struct Counters {
     /// Kernel thread ids of the IMU, depth, cloud and link threads (0 until started), for
     /// their CPU time in /proc.
     pub thread_ids: [AtomicI32; 4],
+    /// Iterations of each thread's loop, [`THREAD_NAMES`] order: one that stands still is
+    /// stuck (the watchdog's input; every wait in a loop has a timeout).
+    pub loop_beats: [AtomicU64; 4],
+    /// The IMU / camera source reported the device gone, and nothing came since.
+    pub imu_away: AtomicBool,
+    pub camera_away: AtomicBool,
+    /// Stamp of the newest IMU sample, ns (-1: none yet).
+    pub last_imu_ns: AtomicI64,
+    /// Tracking-state changes, sent by the IMU thread without waiting (a full channel drops
+    /// one and `state_changes_dropped` counts it), logged by the status thread.
+    pub state_changes: (Sender<StateChange>, Receiver<StateChange>),
+    pub state_changes_dropped: AtomicU64,
     /// An IMU sample's host time to its ODOMETRY datagram's send().
     pub imu_to_odometry: Histogram,
     /// A frame's capture time to its correction applied on the IMU thread.
@@ -61,10 +76,25 @@ impl Default for Counters {
             state: AtomicU8::new(0),
             first_odometry_ns: AtomicI64::new(-1),
             thread_ids: std::array::from_fn(|_| AtomicI32::new(0)),
+            loop_beats: std::array::from_fn(|_| zero()),
+            imu_away: AtomicBool::new(false),
+            camera_away: AtomicBool::new(false),
+            last_imu_ns: AtomicI64::new(-1),
+            state_changes: bounded(64),
+            state_changes_dropped: zero(),
             imu_to_odometry: Histogram::default(),
             capture_to_correction: Histogram::default(),
         }
     }
+}
+
+/// A change of the published state, at the stamp of the IMU sample that made it.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct StateChange {
+    pub t: MonoTime,
+    /// [`state_code`]s.
+    pub from: u8,
+    pub to: u8,
 }
 
 pub(crate) fn state_code(s: LinkState) -> u8 {
@@ -90,6 +120,16 @@ pub fn state_name(code: u8) -> &'static str {
 pub const THREAD_NAMES: [&str; 4] = ["imu", "depth", "cloud", "link"];
 
 impl Counters {
+    /// One more iteration of thread `which`'s loop (see [`THREAD_NAMES`]).
+    pub(crate) fn beat(&self, which: usize) {
+        self.loop_beats[which].fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The loops' iteration counts now.
+    pub fn beats(&self) -> [u64; 4] {
+        std::array::from_fn(|i| self.loop_beats[i].load(Ordering::Relaxed))
+    }
+
     /// Records the calling thread as thread `which` (see [`THREAD_NAMES`]).
     pub fn register_thread(&self, which: usize) {
         // SAFETY: gettid has no preconditions.

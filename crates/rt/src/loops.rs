@@ -21,7 +21,7 @@ use maploc_link::{
     messages, odometry, EstimateIn, LinkParams, LinkState, OutputFrames, ResetCounter, UdpLink,
 };
 
-use crate::counters::{state_code, Counters};
+use crate::counters::{state_code, Counters, StateChange};
 use crate::daemon::Ended;
 use crate::record::{FrameTap, ImuTap};
 use crate::resume::{unix_now_s, PersistedState};
@@ -31,6 +31,11 @@ use crate::slot::LatestSlot;
 pub(crate) const IMU_WAIT: Duration = Duration::from_millis(20);
 pub(crate) const FRAME_WAIT: Duration = Duration::from_millis(100);
 pub(crate) const REPLY_WAIT: Duration = Duration::from_millis(200);
+/// The threads' places in [`Counters::loop_beats`].
+const IMU_THREAD: usize = 0;
+const DEPTH_THREAD: usize = 1;
+const CLOUD_THREAD: usize = 2;
+const LINK_THREAD: usize = 3;
 /// Depth buffers: one being filled, one waiting in the slot, one being projected, one spare.
 pub(crate) const FRAME_BUFFERS: usize = 4;
 
@@ -146,20 +151,28 @@ pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &C
         request: None,
     };
     let mut n: u64 = 0;
+    let mut published = u8::MAX;
     while !stop.load(Ordering::Relaxed) {
+        c.beat(IMU_THREAD);
         let sample = match l.source.next_sample(IMU_WAIT) {
             Ok(s) => s,
             Err(SourceError::Ended { .. }) => {
                 stop.store(true, Ordering::SeqCst);
                 return Ended::SourceEnded;
             }
-            Err(_) => {
-                // No sample (the IMU is away): what is due by now still gets done.
+            Err(e) => {
+                // No sample (the IMU is away): what is due by now still gets done, and no
+                // estimate goes out (nothing new to tell).
+                if matches!(e, SourceError::Disconnected { .. }) {
+                    c.imu_away.store(true, Ordering::Relaxed);
+                }
                 c.imu_timeouts.fetch_add(1, Ordering::Relaxed);
                 handle_due(&mut l, &mut pending, host_now(), n == 0, &mut fixes, c);
                 continue;
             }
         };
+        c.imu_away.store(false, Ordering::Relaxed);
+        c.last_imu_ns.store(sample.t.0, Ordering::Relaxed);
         handle_due(&mut l, &mut pending, sample.t, n == 0, &mut fixes, c);
         let orientation = l.madgwick.update(&sample);
         let record = ImuRecord {
@@ -173,7 +186,19 @@ pub(crate) fn imu_loop<I: ImuSource>(mut l: ImuLoop<I>, stop: &AtomicBool, c: &C
         n += 1;
         c.imu_samples.fetch_add(1, Ordering::Relaxed);
         let state = link_state(fixes.had_fix, estimate.state);
-        c.state.store(state_code(state), Ordering::Relaxed);
+        let code = state_code(state);
+        if code != published {
+            c.state.store(code, Ordering::Relaxed);
+            let change = StateChange {
+                t: sample.t,
+                from: published,
+                to: code,
+            };
+            if c.state_changes.0.try_send(change).is_err() {
+                c.state_changes_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            published = code;
+        }
         if let Some(persist) = l
             .persist
             .as_ref()
@@ -221,6 +246,7 @@ pub(crate) fn depth_loop<D: DepthSource>(
 ) {
     let mut pool = FramePool::new(FRAME_BUFFERS, width, height);
     while !stop.load(Ordering::Relaxed) {
+        c.beat(DEPTH_THREAD);
         while let Ok(f) = returned.try_recv() {
             pool.give_back(f);
         }
@@ -233,6 +259,7 @@ pub(crate) fn depth_loop<D: DepthSource>(
         };
         match source.next_frame(FRAME_WAIT, &mut buffer) {
             Ok(()) => {
+                c.camera_away.store(false, Ordering::Relaxed);
                 c.frames_read.fetch_add(1, Ordering::Relaxed);
                 if let Some(tap) = record.as_mut() {
                     tap.offer(&buffer);
@@ -246,10 +273,16 @@ pub(crate) fn depth_loop<D: DepthSource>(
                 pool.give_back(buffer);
                 // The recording's frames are over; the IMU stream decides when the run ends.
                 while !stop.load(Ordering::Relaxed) {
+                    c.beat(DEPTH_THREAD);
                     std::thread::sleep(FRAME_WAIT);
                 }
             }
-            Err(_) => pool.give_back(buffer),
+            Err(e) => {
+                if matches!(e, SourceError::Disconnected { .. }) {
+                    c.camera_away.store(true, Ordering::Relaxed);
+                }
+                pool.give_back(buffer);
+            }
         }
     }
 }
@@ -279,6 +312,7 @@ pub(crate) fn cloud_loop<F: FrameFilter, R: Registrar>(
     side.reserve(pixels);
     let mut request_id: u64 = 0;
     while !stop.load(Ordering::Relaxed) {
+        c.beat(CLOUD_THREAD);
         let Some(depth) = io.slot.take(FRAME_WAIT) else {
             continue;
         };
@@ -324,6 +358,7 @@ pub(crate) fn link_loop(
     let mut state = LinkState::BeforeFirstFix;
     let while_lost = params.while_lost.into();
     loop {
+        c.beat(LINK_THREAD);
         match estimates.recv_timeout(Duration::from_millis(20)) {
             Ok(m) => {
                 state = m.state;

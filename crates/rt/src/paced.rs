@@ -51,7 +51,7 @@ impl Pacer {
     }
 
     /// Sleeps until `t` is released, at most `timeout`; true when it is.
-    pub(crate) fn wait(&self, t: MonoTime, timeout: Duration) -> bool {
+    pub fn wait(&self, t: MonoTime, timeout: Duration) -> bool {
         let left = self.release(t).0 - host_now().0;
         if left <= 0 {
             return true;
@@ -60,6 +60,17 @@ impl Pacer {
         std::thread::sleep(left.min(timeout));
         left <= timeout
     }
+}
+
+/// What a scripted fault ([`crate::faults`]) needs of a paced source: the recording time of
+/// the next sample or frame, and a way to lose the ones that fell into an outage.
+pub trait Paced {
+    /// The recording time of the next item; `None` at the end.
+    fn next_time(&self) -> Option<MonoTime>;
+    /// Drops the items recorded before `t` (recording time).
+    fn skip_before(&mut self, t: MonoTime);
+    /// The clock the source releases its items on.
+    fn pacer(&self) -> Pacer;
 }
 
 /// IMU samples released in real time.
@@ -78,6 +89,22 @@ impl PacedImu {
             next: 0,
             pacer,
         }
+    }
+}
+
+impl Paced for PacedImu {
+    fn next_time(&self) -> Option<MonoTime> {
+        self.samples.get(self.next).map(|s| s.t)
+    }
+
+    fn skip_before(&mut self, t: MonoTime) {
+        while self.samples.get(self.next).is_some_and(|s| s.t < t) {
+            self.next += 1;
+        }
+    }
+
+    fn pacer(&self) -> Pacer {
+        self.pacer
     }
 }
 
@@ -122,6 +149,22 @@ impl PacedDepth {
             next: 0,
             pacer,
         }
+    }
+}
+
+impl Paced for PacedDepth {
+    fn next_time(&self) -> Option<MonoTime> {
+        self.frames.get(self.next).map(|f| f.t)
+    }
+
+    fn skip_before(&mut self, t: MonoTime) {
+        while self.frames.get(self.next).is_some_and(|f| f.t < t) {
+            self.next += 1;
+        }
+    }
+
+    fn pacer(&self) -> Pacer {
+        self.pacer
     }
 }
 

@@ -7,10 +7,14 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
+use maploc_devices::reconnect::{Backoff, Reconnecting, ThreadSleeper};
 use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::LocalizerParams;
 use maploc_link::{Address, LinkParams, OutputFrames, UdpLink};
-use maploc_rt::{depth_frames_of, Counters, DaemonParams, PacedDepth, PacedImu, Pacer, Parts};
+use maploc_rt::{
+    depth_frames_of, Counters, DaemonParams, FaultDevice, Faulty, PacedDepth, PacedImu, Pacer,
+    Parts,
+};
 use maploc_sim::{simulate, SimConfig, TrajectoryKind};
 
 struct Counting;
@@ -72,8 +76,27 @@ fn the_daemon_loops_allocate_nothing_per_sample_or_frame() {
     .unwrap();
     let (persist_tx, _persist_rx) = crossbeam_channel::bounded(1);
     let parts = Parts {
-        imu_source: PacedImu::new("sim", seq.imu.iter().map(|r| r.sample).collect(), pacer),
-        depth_source: PacedDepth::new("sim", depth, pacer),
+        // Wrapped as `maploc run` wraps them (scripted faults, re-opening), none of them due.
+        imu_source: Reconnecting::new(
+            Faulty::new(
+                PacedImu::new("sim", seq.imu.iter().map(|r| r.sample).collect(), pacer),
+                &[],
+                FaultDevice::Imu,
+            ),
+            Backoff::default(),
+            ThreadSleeper,
+            25,
+        ),
+        depth_source: Reconnecting::new(
+            Faulty::new(
+                PacedDepth::new("sim", depth, pacer),
+                &[],
+                FaultDevice::Camera,
+            ),
+            Backoff::default(),
+            ThreadSleeper,
+            10,
+        ),
         imu_side,
         cloud_side,
         madgwick: maploc_imu::Madgwick::new(Default::default()),

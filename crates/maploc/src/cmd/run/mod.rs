@@ -9,12 +9,16 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use clap::Args;
 
+use maploc_devices::reconnect::{Backoff, Reconnecting, ThreadSleeper};
 use maploc_devices::{DepthSource, ImuSource};
 use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_geom::{PointCloud, Sequence};
 use maploc_link::{Address, OutputFrames, UdpLink};
 use maploc_rt::counters::Counters;
-use maploc_rt::{depth_frames_of, DaemonParams, PacedDepth, PacedImu, Pacer, Parts};
+use maploc_rt::service::Service;
+use maploc_rt::{
+    depth_frames_of, DaemonParams, FaultDevice, Faulty, PacedDepth, PacedImu, Pacer, Parts,
+};
 
 use crate::cmd::replay::localizer_params;
 use crate::cmd::simulate::{SceneArg, SimulateArgs, TrajectoryArg};
@@ -97,7 +101,25 @@ pub struct RunArgs {
     /// Testing: `--record`'s disk is full after this many bytes.
     #[arg(long, hide = true)]
     pub record_byte_budget: Option<u64>,
+    /// `sequence:` or `sim` source: a scripted fault, to rehearse one without hardware
+    /// (repeatable): `unplug:camera:2:1.5` unplugs the camera 2 s into the recording for
+    /// 1.5 s (reads and re-opens fail until then, as with a real unplug); `stall:imu:3:5`
+    /// blocks one IMU read for 5 s, past its timeout (a hung driver: the watchdog's case).
+    #[arg(long, value_name = "KIND:DEVICE:AT:FOR")]
+    pub fault: Vec<maploc_rt::Fault>,
 }
+
+/// Re-opening a device that went away: quickly, and at least every 0.5 s while running (the
+/// watchdog's limit must be larger than this plus a read's timeout and a re-open).
+const REOPEN_BACKOFF: Backoff = Backoff {
+    initial: Duration::from_millis(100),
+    max: Duration::from_millis(500),
+    factor: 2.0,
+};
+/// Consecutive read timeouts that count as a device gone: 0.5 s of the IMU (20 ms reads),
+/// 1 s of the camera (100 ms reads).
+const IMU_TIMEOUTS_LOST: u32 = 25;
+const CAMERA_TIMEOUTS_LOST: u32 = 10;
 
 /// Set by SIGINT / SIGTERM and by a panic in any thread.
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -220,7 +242,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let params = localizer_params(&cfg, None);
     params.validate().context("invalid localizer settings")?;
     let imu_trace = imu_trace::requested(&args)?;
+    if let Some(f) = args.fault.iter().find(|f| f.device == FaultDevice::Imu) {
+        if imu_trace.is_some() {
+            bail!(
+                "--fault {f}: the IMU comes from a trace (--imu-source), which replays its own \
+                 unplugs; script the camera's only"
+            );
+        }
+    }
     if args.source == "devices" {
+        if let Some(f) = args.fault.first() {
+            bail!(
+                "--fault {f}: scripted faults are for the sequence: and sim sources; on the \
+                 devices, unplug one"
+            );
+        }
         return devices::run(&args, &cfg, &params, started);
     }
 
@@ -265,11 +301,27 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         t0.0, pacer.start.0, rec.name, args.speed
     );
     let depth_source = PacedDepth::new(&rec.name, depth, pacer);
+    for f in &args.fault {
+        println!("run: scripted fault: {f}");
+    }
+    // Behind the same re-opening wrapper as the devices: a scripted unplug takes their path.
+    let depth_source = Reconnecting::new(
+        Faulty::new(depth_source, &args.fault, FaultDevice::Camera),
+        REOPEN_BACKOFF,
+        ThreadSleeper,
+        CAMERA_TIMEOUTS_LOST,
+    );
     if let Some((trace, plan)) = trace {
         let imu_source = imu_trace::source(trace, &plan, pacer)?;
         return daemon.serve(&args, &cfg, imu_source, depth_source, started);
     }
     let imu_source = PacedImu::new(&rec.name, imu.iter().map(|r| r.sample).collect(), pacer);
+    let imu_source = Reconnecting::new(
+        Faulty::new(imu_source, &args.fault, FaultDevice::Imu),
+        REOPEN_BACKOFF,
+        ThreadSleeper,
+        IMU_TIMEOUTS_LOST,
+    );
     daemon.serve(&args, &cfg, imu_source, depth_source, started)
 }
 
@@ -420,6 +472,10 @@ impl Daemon {
             .duration
             .map(|d| Instant::now() + Duration::from_secs_f64(d.max(0.0)));
         let daemon_params = self.params;
+        let (mut service, notify_error) = Service::from_env(&counters);
+        if let Some(e) = notify_error {
+            eprintln!("run: warning: {e}: no READY, STATUS or watchdog for the service manager");
+        }
         let (ended, placement) = std::thread::scope(|s| {
             let watcher = s.spawn(|| {
                 watch(
@@ -428,7 +484,9 @@ impl Daemon {
                     args.status.as_deref(),
                     state_dir.map(|d| (d, &persist_rx)),
                     deadline,
-                )
+                    &mut service,
+                );
+                service.stopping();
             });
             let out = maploc_rt::run(parts, &daemon_params, &STOP, &counters);
             STOP.store(true, Ordering::SeqCst);
@@ -480,7 +538,6 @@ mod devices {
     ) -> anyhow::Result<()> {
         use maploc_devices::hid::HidrawTransport;
         use maploc_devices::phidget::PhidgetImu;
-        use maploc_devices::reconnect::{Backoff, Reconnecting, ThreadSleeper};
         use maploc_devices::xtion::XtionSource;
 
         let map_path = args
@@ -532,11 +589,6 @@ mod devices {
             ..Sequence::default()
         };
         // Re-opened without the firmware gyro zeroing: the rig may be flying by then.
-        let backoff = Backoff {
-            initial: Duration::from_millis(100),
-            max: Duration::from_millis(500),
-            factor: 2.0,
-        };
         imu.set_zero_gyro(false);
         let imu_rate_hz = 1000.0 / f64::from(cfg.devices.phidget.data_interval_ms);
         let mode = &cfg.devices.xtion.mode;
@@ -551,8 +603,8 @@ mod devices {
         daemon.serve(
             args,
             cfg,
-            Reconnecting::new(imu, backoff, ThreadSleeper, 25),
-            Reconnecting::new(depth, backoff, ThreadSleeper, 10),
+            Reconnecting::new(imu, REOPEN_BACKOFF, ThreadSleeper, IMU_TIMEOUTS_LOST),
+            Reconnecting::new(depth, REOPEN_BACKOFF, ThreadSleeper, CAMERA_TIMEOUTS_LOST),
             started,
         )
     }

@@ -8,25 +8,43 @@ use std::time::{Duration, Instant};
 use maploc_devices::clock::host_now;
 use maploc_rt::counters::{state_name, thread_cpu_s, Counters, THREAD_NAMES};
 use maploc_rt::resume::PersistedState;
+use maploc_rt::service::{Event, Service};
 use maploc_rt::Ended;
 
 use super::STOP;
 
-/// The status line every `status_interval_s`, the status file every second, the deadline.
+/// The status line every `status_interval_s` (also systemd's STATUS=), the state changes as
+/// they come, the status file every second, the service manager's READY and watchdog, the
+/// deadline; STOPPING=1 at the end.
 pub(super) fn watch(
     counters: &Counters,
     run: &maploc_rt::RunParams,
     status: Option<&Path>,
     state: Option<(&Path, &crossbeam_channel::Receiver<PersistedState>)>,
     deadline: Option<Instant>,
+    service: &mut Service,
 ) {
     let mut state_failed = false;
     let mut last_line = Instant::now();
     let mut last_file = Instant::now();
     let mut previous = snapshot(counters);
     let mut cpu_before = thread_cpus(counters);
+    let mut away = (false, false);
     while !STOP.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(100));
+        service_events(service, counters);
+        let away_now = (
+            counters.imu_away.load(Ordering::Relaxed),
+            counters.camera_away.load(Ordering::Relaxed),
+        );
+        if state_changes(counters) || away_now != away {
+            away = away_now;
+            service.status(&format!(
+                "{}{}",
+                state_name(counters.state.load(Ordering::Relaxed)),
+                devices_away(counters)
+            ));
+        }
         if let Some((dir, saved)) = state {
             if let Ok(s) = saved.try_recv() {
                 if let Err(e) = maploc_rt::resume::write(dir, &s) {
@@ -68,9 +86,10 @@ pub(super) fn watch(
                 .collect::<Vec<_>>()
                 .join(", ");
             cpu_before = cpu_now;
-            eprintln!(
-                "run: {} | imu {:.0} Hz, depth {:.1} Hz, fixes {:.1} Hz, odometry {:.1} Hz | dropped frames {} | last fix {} | cpu {cpu}",
+            let line = format!(
+                "{}{} | imu {:.0} Hz, depth {:.1} Hz, fixes {:.1} Hz, odometry {:.1} Hz | dropped frames {} | last fix {} | cpu {cpu}",
                 state_name(counters.state.load(Ordering::Relaxed)),
+                devices_away(counters),
                 rate(0),
                 rate(1),
                 rate(2),
@@ -78,10 +97,81 @@ pub(super) fn watch(
                 now[4],
                 fix_age(counters)
             );
+            eprintln!("run: {line}");
+            service.status(&line);
             previous = now;
             last_line = Instant::now();
         }
     }
+}
+
+/// Logs what the service tick found (READY, a loop stuck or moving again).
+fn service_events(service: &mut Service, c: &Counters) {
+    match service.tick(c) {
+        Some(Event::Ready) => eprintln!(
+            "run: both sources deliver: ready{}",
+            match service.watchdog() {
+                Some(w) => format!(
+                    " (READY=1 sent; watchdog every {:.2} s)",
+                    w.as_secs_f64() / 4.0
+                ),
+                None => String::new(),
+            }
+        ),
+        Some(Event::Stuck { thread, for_s }) => eprintln!(
+            "run: error: the {thread} loop has not come round for {for_s:.1} s (a call blocked \
+             past its timeout){}",
+            if service.watchdog().is_some() {
+                ": watchdog pings stopped"
+            } else {
+                ""
+            }
+        ),
+        Some(Event::Moving) => eprintln!("run: every loop comes round again"),
+        None => {}
+    }
+}
+
+/// Logs the tracking-state changes the IMU thread reported; true when there were any.
+/// (t: the stamp of the IMU sample that changed it, host clock.)
+fn state_changes(c: &Counters) -> bool {
+    let mut any = false;
+    while let Ok(ch) = c.state_changes.1.try_recv() {
+        any = true;
+        if ch.from == u8::MAX {
+            eprintln!(
+                "run: state {} at t = {:.3} s",
+                state_name(ch.to),
+                ch.t.0 as f64 * 1e-9
+            );
+        } else {
+            eprintln!(
+                "run: state {} -> {} at t = {:.3} s",
+                state_name(ch.from),
+                state_name(ch.to),
+                ch.t.0 as f64 * 1e-9
+            );
+        }
+    }
+    any
+}
+
+/// What the status line says about a device that is away (nothing when both deliver).
+fn devices_away(c: &Counters) -> String {
+    let mut out = String::new();
+    if c.imu_away.load(Ordering::Relaxed) {
+        let last = c.last_imu_ns.load(Ordering::Relaxed);
+        let since = if last < 0 {
+            "no sample yet".to_owned()
+        } else {
+            format!("no sample for {:.2} s", (host_now().0 - last) as f64 * 1e-9)
+        };
+        out.push_str(&format!(" | IMU away ({since}): no ODOMETRY"));
+    }
+    if c.camera_away.load(Ordering::Relaxed) {
+        out.push_str(" | camera away: IMU only");
+    }
+    out
 }
 
 /// CPU seconds used so far by each daemon thread.
@@ -116,6 +206,8 @@ fn status_json(c: &Counters) -> serde_json::Value {
     let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
     serde_json::json!({
         "state": state_name(c.state.load(Ordering::Relaxed)),
+        "imu_away": c.imu_away.load(Ordering::Relaxed),
+        "camera_away": c.camera_away.load(Ordering::Relaxed),
         "imu_samples": g(&c.imu_samples),
         "imu_timeouts": g(&c.imu_timeouts),
         "frames_read": g(&c.frames_read),
