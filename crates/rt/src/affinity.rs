@@ -32,25 +32,31 @@ impl Default for RunParams {
     }
 }
 
-/// Where each thread goes on a machine with `cores` cores: `None` runs it unpinned (one core:
-/// nothing to separate them from).
-pub fn placement(p: &RunParams, cores: usize) -> (Option<usize>, Option<usize>) {
-    if cores < 2 {
+/// Where each thread goes when this process may run on `allowed` (ascending cpu numbers: the
+/// machine's, or fewer under systemd's `CPUAffinity=` or taskset): the IMU on the last, the
+/// cloud on the one before it, unless `[run]` says. `None` runs it unpinned (one cpu: nothing
+/// to separate them from).
+pub fn placement(p: &RunParams, allowed: &[usize]) -> (Option<usize>, Option<usize>) {
+    let [.., cloud, imu] = allowed else {
         return (None, None);
-    }
-    let imu = p.imu_core.unwrap_or(cores - 1);
-    let cloud = p.cloud_core.unwrap_or(cores - 2);
-    (Some(imu), Some(cloud))
+    };
+    (
+        Some(p.imu_core.unwrap_or(*imu)),
+        Some(p.cloud_core.unwrap_or(*cloud)),
+    )
 }
 
 impl RunParams {
-    pub fn validate(&self, cores: usize) -> Result<(), String> {
+    /// `allowed`: the cpus this process may run on ([`allowed_cpus`]).
+    pub fn validate(&self, allowed: &[usize]) -> Result<(), String> {
         for (key, c) in [("imu_core", self.imu_core), ("cloud_core", self.cloud_core)] {
             if let Some(c) = c {
-                if c >= cores {
+                if !allowed.contains(&c) {
+                    let list: Vec<String> = allowed.iter().map(|c| c.to_string()).collect();
                     return Err(format!(
-                        "[run] {key} = {c}: this machine has cores 0..={}",
-                        cores.saturating_sub(1)
+                        "[run] {key} = {c}: this process may run on cpus {} only (the \
+                         machine's, or systemd's CPUAffinity=): make them agree",
+                        list.join(",")
                     ));
                 }
             }
@@ -77,9 +83,20 @@ impl RunParams {
     }
 }
 
-/// Cores this process may run on.
-pub fn available_cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+/// The cpus this process may run on, ascending (its affinity mask: all of the machine's, or
+/// what `CPUAffinity=` / taskset left); `[0]` when the kernel does not say.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity(0, ...) fills it for this thread
+    // (called before any pinning, it is the process's mask), CPU_ISSET only reads inside it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return vec![0];
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    }
 }
 
 /// Pins the calling thread to `core`.
@@ -135,15 +152,17 @@ mod tests {
     #[test]
     fn defaults_put_imu_last_and_cloud_before_it() {
         let p = RunParams::default();
-        assert_eq!(placement(&p, 2), (Some(1), Some(0)));
-        assert_eq!(placement(&p, 8), (Some(7), Some(6)));
-        assert_eq!(placement(&p, 1), (None, None));
+        assert_eq!(placement(&p, &[0, 1]), (Some(1), Some(0)));
+        assert_eq!(placement(&p, &[0, 1, 2, 3, 4, 5, 6, 7]), (Some(7), Some(6)));
+        assert_eq!(placement(&p, &[0]), (None, None));
+        // systemd's CPUAffinity=2 3 on a 4-core machine: the same cores as without it.
+        assert_eq!(placement(&p, &[2, 3]), (Some(3), Some(2)));
         let p = RunParams {
             imu_core: Some(0),
             cloud_core: Some(3),
             ..p
         };
-        assert_eq!(placement(&p, 4), (Some(0), Some(3)));
+        assert_eq!(placement(&p, &[0, 1, 2, 3]), (Some(0), Some(3)));
     }
 
     #[test]
@@ -152,18 +171,28 @@ mod tests {
             imu_core: Some(2),
             ..RunParams::default()
         };
-        assert!(p.validate(2).unwrap_err().contains("[run] imu_core = 2"));
+        let e = p.validate(&[0, 1]).unwrap_err();
+        assert!(
+            e.contains("[run] imu_core = 2") && e.contains("cpus 0,1 only"),
+            "{e}"
+        );
+        assert!(p.validate(&[2, 3]).is_ok());
         let p = RunParams {
             imu_fifo_priority: 120,
             ..RunParams::default()
         };
-        assert!(p.validate(2).unwrap_err().contains("imu_fifo_priority"));
-        assert!(RunParams::default().validate(1).is_ok());
+        assert!(p
+            .validate(&[0, 1])
+            .unwrap_err()
+            .contains("imu_fifo_priority"));
+        assert!(RunParams::default().validate(&[0]).is_ok());
     }
 
     #[test]
     fn pinning_shows_in_proc() {
-        let core = available_cores() - 1;
+        let allowed = allowed_cpus();
+        assert!(!allowed.is_empty());
+        let core = *allowed.last().unwrap();
         std::thread::spawn(move || {
             pin_current_thread(core).unwrap();
             assert_eq!(current_thread_cpus_allowed().unwrap(), core.to_string());

@@ -115,7 +115,7 @@ where
         record,
     } = parts;
     let (record_imu, record_frames) = record.unzip();
-    let (imu_core, cloud_core) = affinity::placement(&params.run, affinity::available_cores());
+    let (imu_core, cloud_core) = affinity::placement(&params.run, &affinity::allowed_cpus());
     let mut placement = Placement::default();
     if imu_core.is_none() {
         placement

@@ -3,7 +3,7 @@
 //!
 //! - **unplug**: when the source's clock reaches the fault's start, the device is gone: every
 //!   read fails with `Disconnected`, and so does every re-open until the clock reaches its end,
-//!   as a real device behaves. The samples or frames recorded in between are lost. The daemon
+//!   as a real device behaves. The samples or frames recorded until the re-open are lost. The daemon
 //!   wraps the source in the same [`maploc_devices::reconnect::Reconnecting`] as the devices,
 //!   so the re-open path is the one a real unplug takes.
 //! - **stall**: one read blocks for the fault's length, ignoring its timeout (a hung driver);
@@ -207,7 +207,9 @@ impl<S: Paced> Reopen for Faulty<S> {
             });
         }
         self.away_until = None;
-        self.inner.skip_before(until);
+        // Nothing was captured while it was closed, whether the device was back or not.
+        let now = self.inner.pacer().recording_time(host_now());
+        self.inner.skip_before(until.max(now));
         Ok(())
     }
 }
@@ -319,13 +321,15 @@ mod tests {
         while host_now() < t_back {
             std::thread::sleep(Duration::from_millis(2));
         }
+        std::thread::sleep(Duration::from_millis(12));
         s.reopen().unwrap();
         let next = s.next_sample(wait).unwrap();
         let pacer = s.inner().pacer();
-        assert_eq!(
-            next.t,
-            pacer.stamp(MonoTime(1_060_000_000)),
-            "from 60 ms on"
+        let opened = pacer.recording_time(host_now()).0;
+        let first = next.t.0 - pacer.start.0 + pacer.t0.0;
+        assert!(
+            first >= 1_070_000_000 && first - opened <= 5_000_000,
+            "from the re-open on (10 ms after the return), not from the return: {first} ns"
         );
     }
 

@@ -50,6 +50,11 @@ impl Pacer {
         MonoTime(self.start.0 + since.round() as i64)
     }
 
+    /// The recording time released at host time `host` (the inverse of [`Pacer::release`]).
+    pub fn recording_time(&self, host: MonoTime) -> MonoTime {
+        MonoTime(self.t0.0 + ((host.0 - self.start.0) as f64 * self.speed).round() as i64)
+    }
+
     /// Sleeps until `t` is released, at most `timeout`; true when it is.
     pub fn wait(&self, t: MonoTime, timeout: Duration) -> bool {
         let left = self.release(t).0 - host_now().0;
@@ -319,5 +324,6 @@ mod tests {
         };
         assert_eq!(p.stamp(MonoTime(700)), MonoTime(1_200));
         assert_eq!(p.release(MonoTime(700)), MonoTime(1_100));
+        assert_eq!(p.recording_time(MonoTime(1_100)), MonoTime(700));
     }
 }

@@ -237,7 +237,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         bail!("--speed {}: must be positive", args.speed);
     }
     cfg.run
-        .validate(maploc_rt::affinity::available_cores())
+        .validate(&maploc_rt::affinity::allowed_cpus())
         .map_err(anyhow::Error::msg)?;
     let params = localizer_params(&cfg, None);
     params.validate().context("invalid localizer settings")?;
