@@ -17,7 +17,7 @@ use maploc_link::{Address, OutputFrames, UdpLink};
 use maploc_rt::counters::Counters;
 use maploc_rt::service::Service;
 use maploc_rt::{
-    depth_frames_of, DaemonParams, FaultDevice, Faulty, PacedDepth, PacedImu, Pacer, Parts,
+    depth_frames_of, DaemonParams, Fault, FaultDevice, Faulty, PacedDepth, PacedImu, Pacer, Parts,
 };
 
 use crate::cmd::replay::localizer_params;
@@ -106,7 +106,7 @@ pub struct RunArgs {
     /// 1.5 s (reads and re-opens fail until then, as with a real unplug); `stall:imu:3:5`
     /// blocks one IMU read for 5 s, past its timeout (a hung driver: the watchdog's case).
     #[arg(long, value_name = "KIND:DEVICE:AT:FOR")]
-    pub fault: Vec<maploc_rt::Fault>,
+    pub fault: Vec<String>,
 }
 
 /// Re-opening a device that went away: quickly, and at least every 0.5 s while running (the
@@ -241,8 +241,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .map_err(anyhow::Error::msg)?;
     let params = localizer_params(&cfg, None);
     params.validate().context("invalid localizer settings")?;
+    let faults = args
+        .fault
+        .iter()
+        .map(|f| f.parse::<Fault>())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(anyhow::Error::msg)?;
     let imu_trace = imu_trace::requested(&args)?;
-    if let Some(f) = args.fault.iter().find(|f| f.device == FaultDevice::Imu) {
+    if let Some(f) = faults.iter().find(|f| f.device == FaultDevice::Imu) {
         if imu_trace.is_some() {
             bail!(
                 "--fault {f}: the IMU comes from a trace (--imu-source), which replays its own \
@@ -251,7 +257,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
     }
     if args.source == "devices" {
-        if let Some(f) = args.fault.first() {
+        if let Some(f) = faults.first() {
             bail!(
                 "--fault {f}: scripted faults are for the sequence: and sim sources; on the \
                  devices, unplug one"
@@ -301,12 +307,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         t0.0, pacer.start.0, rec.name, args.speed
     );
     let depth_source = PacedDepth::new(&rec.name, depth, pacer);
-    for f in &args.fault {
+    for f in &faults {
         println!("run: scripted fault: {f}");
     }
     // Behind the same re-opening wrapper as the devices: a scripted unplug takes their path.
     let depth_source = Reconnecting::new(
-        Faulty::new(depth_source, &args.fault, FaultDevice::Camera),
+        Faulty::new(depth_source, &faults, FaultDevice::Camera),
         REOPEN_BACKOFF,
         ThreadSleeper,
         CAMERA_TIMEOUTS_LOST,
@@ -317,7 +323,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let imu_source = PacedImu::new(&rec.name, imu.iter().map(|r| r.sample).collect(), pacer);
     let imu_source = Reconnecting::new(
-        Faulty::new(imu_source, &args.fault, FaultDevice::Imu),
+        Faulty::new(imu_source, &faults, FaultDevice::Imu),
         REOPEN_BACKOFF,
         ThreadSleeper,
         IMU_TIMEOUTS_LOST,
