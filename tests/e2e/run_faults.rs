@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use mavlink::dialects::common::ODOMETRY_DATA;
+use mavlink::dialects::common::{MavState, ODOMETRY_DATA};
 
 use maploc_e2e::maploc_binary;
 
@@ -50,7 +50,7 @@ impl Notified {
 const WATCHDOG_USEC: &str = "2000000";
 
 /// Runs the daemon on `dir`'s sequence with `faults` and a fake notify socket until it ends.
-fn run_with_faults(dir: &Path, faults: &[&str]) -> (Stream, String, String, Notified) {
+fn run_with_faults(dir: &Path, faults: &[&str]) -> (Stream, String, String, Notified, Vec<usize>) {
     let notify_path = dir.join("notify");
     let notify = UnixDatagram::bind(&notify_path).unwrap();
     notify
@@ -88,7 +88,13 @@ fn run_with_faults(dir: &Path, faults: &[&str]) -> (Stream, String, String, Noti
         .stderr(Stdio::piped())
         .spawn()
         .expect("maploc run starts");
-    let (stream, out) = collect(&mut child, &socket, Duration::from_secs(90), |_, _| {});
+    // For each HEARTBEAT, how many ODOMETRY had arrived before it (their order on the wire).
+    let mut heartbeat_after = Vec::new();
+    let (stream, out) = collect(&mut child, &socket, Duration::from_secs(90), |s, _| {
+        if s.heartbeats.len() > heartbeat_after.len() {
+            heartbeat_after.push(s.odometry.len());
+        }
+    });
     // The last datagrams of the notify socket (STOPPING) are in by now: the process ended.
     done.store(true, Ordering::SeqCst);
     let notified = Notified(listener.join().unwrap());
@@ -97,7 +103,7 @@ fn run_with_faults(dir: &Path, faults: &[&str]) -> (Stream, String, String, Noti
     assert!(out.status.success(), "{stdout}\n{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(stream.undecodable, 0);
-    (stream, stdout, stderr, notified)
+    (stream, stdout, stderr, notified, heartbeat_after)
 }
 
 /// Host time (ns) of `s` seconds of the recording, from the daemon's clock line.
@@ -126,7 +132,7 @@ fn an_unplugged_camera_degrades_then_loses_keeps_the_watchdog_and_recovers_after
     let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     simulate(dir.path(), &["--duration", "6"]);
-    let (s, stdout, stderr, notified) = run_with_faults(dir.path(), &["unplug:camera:2:1.5"]);
+    let (s, stdout, stderr, notified, _) = run_with_faults(dir.path(), &["unplug:camera:2:1.5"]);
     let (away, back) = (host_ns(&stdout, 2.0), host_ns(&stdout, 3.5));
 
     // The service manager: READY once, STATUS lines naming the fault, STOPPING at the end,
@@ -204,13 +210,13 @@ fn an_unplugged_camera_degrades_then_loses_keeps_the_watchdog_and_recovers_after
 fn an_unplugged_imu_stops_odometry_and_a_stalled_camera_stops_the_watchdog() {
     let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
-    simulate(dir.path(), &["--duration", "8.5"]);
-    let (s, stdout, stderr, notified) =
-        run_with_faults(dir.path(), &["unplug:imu:1.5:0.5", "stall:camera:3.5:4"]);
+    simulate(dir.path(), &["--duration", "9"]);
+    let (s, stdout, stderr, notified, heartbeat_after) =
+        run_with_faults(dir.path(), &["unplug:imu:1.5:1.2", "stall:camera:4:4"]);
 
     // The IMU away: no ODOMETRY at all (no stale pose sent as current), up to the last
-    // sample before it went; the status says why.
-    let (away, back) = (host_ns(&stdout, 1.5), host_ns(&stdout, 2.0));
+    // sample before it went; the status says why, and the HEARTBEAT says CRITICAL.
+    let (away, back) = (host_ns(&stdout, 1.5), host_ns(&stdout, 2.7));
     assert!(
         !s.odometry
             .iter()
@@ -237,6 +243,15 @@ fn an_unplugged_imu_stops_odometry_and_a_stalled_camera_stops_the_watchdog() {
         "{:?}",
         notified.0
     );
+    let gap_starts = s.odometry.partition_point(|(_, o)| t_ns(o) < away);
+    let in_gap: Vec<MavState> = heartbeat_after
+        .iter()
+        .zip(&s.heartbeats)
+        .filter(|&(&n, _)| n == gap_starts)
+        .map(|(_, (_, b))| b.system_status)
+        .collect();
+    assert!(!in_gap.is_empty(), "a HEARTBEAT while the IMU was away");
+    assert!(in_gap.contains(&MavState::MAV_STATE_CRITICAL), "{in_gap:?}");
     let recovered = recovery_s(&s, back);
     assert!(recovered <= 1.0, "{recovered} s\n{stderr}");
 

@@ -354,7 +354,11 @@ pub(crate) fn link_loop(
 ) {
     const HEARTBEAT_NS: i64 = 1_000_000_000;
     const ORIGIN_EVERY: u64 = 30;
+    // No estimate for this long (the IMU is away): the HEARTBEAT says CRITICAL, as while LOST,
+    // since there is no pose to fly on.
+    const SILENT_NS: i64 = 250_000_000;
     let mut last_heartbeat: Option<i64> = None;
+    let mut last_estimate = host_now().0;
     let mut state = LinkState::BeforeFirstFix;
     let while_lost = params.while_lost.into();
     loop {
@@ -362,6 +366,7 @@ pub(crate) fn link_loop(
         match estimates.recv_timeout(Duration::from_millis(20)) {
             Ok(m) => {
                 state = m.state;
+                last_estimate = host_now().0;
                 let e = EstimateIn {
                     time_usec: (m.estimate.t.0.max(0) / 1_000) as u64,
                     t_map_imu: m.estimate.t_map_imu,
@@ -388,7 +393,12 @@ pub(crate) fn link_loop(
         let now = host_now().0;
         link.poll(now);
         if last_heartbeat.is_none_or(|t| now - t >= HEARTBEAT_NS) {
-            link.send(&messages::heartbeat(state));
+            let silent = now - last_estimate > SILENT_NS && state != LinkState::BeforeFirstFix;
+            link.send(&messages::heartbeat(if silent {
+                LinkState::Lost
+            } else {
+                state
+            }));
             let beats = c.heartbeats_sent.fetch_add(1, Ordering::Relaxed);
             if let Some(origin) = &params.gps_origin {
                 if beats.is_multiple_of(ORIGIN_EVERY) {
