@@ -15,6 +15,13 @@
 //! panics fails the command, naming its case and seed, after the tables of the others.
 //! Conditions are those of `sim_e2e.rs`: tilted map, origin perturbed by 5 cm / 3 deg, ESKF
 //! noise densities half the simulated ones, 160x120 depth, same sequence lengths.
+//!
+//! Cases 13-22 add what real data has (issue #15: misregistered, cluttered, ghosted maps,
+//! IMU bias walk, scale and misalignment, extrinsic and camera-delay errors), the localizer
+//! configured as a user would (the stated rig, the nominal IMU model), scored against the
+//! map-consistent truth. Their `Done-when` column is #15's criterion for that flight (printed,
+//! not asserted: failing cases are expected until the gates learn imperfect data), and the
+//! closing summary lists every case's verdict, case 11's latency ratios included.
 
 use std::fmt::Write as _;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -23,7 +30,10 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 mod simrun;
-use simrun::{config, errors, eskf, mean_nees, per_sample_errors, run, sim};
+use simrun::imperfect::{self, Imperfection};
+use simrun::{
+    config, errors, errors_vs, eskf, mean_nees, mean_nees_vs, per_sample_errors, run, sim,
+};
 
 use maploc_fusion::driver::{FrameLog, RunResult};
 use maploc_fusion::{LocalizerParams, Mode, TrackingState, Verdict};
@@ -470,6 +480,249 @@ fn flying_pixels(seed: u64) -> Row {
 }
 
 // ---------------------------------------------------------------------------------------
+// Imperfect data (issue #15): scored against the map-consistent truth, with a Done-when column
+// ---------------------------------------------------------------------------------------
+
+const IMPERFECT_COLS: &[Col] = &[
+    Col::new("ATE cm", Worse::High, 2),
+    Col::new("ATE>0.5s", Worse::High, 2),
+    Col::new("rot>0.5s", Worse::High, 3),
+    Col::new("vs true>0.5s", Worse::High, 2),
+    Col::new("LOST s", Worse::High, 2),
+    Col::new("DEGR>0.5s %", Worse::High, 1),
+    Col::new("frames", Worse::Low, 0),
+    Col::new("accepted", Worse::Low, 0),
+    Col::new("rejected", Worse::High, 0),
+    Col::new("NEES", Worse::FarFrom(3.0), 2),
+    Col::new("bound cm", Worse::Low, 2),
+    Col::new("Done-when", Worse::Pass, 0),
+];
+
+/// #15's DEGRADED allowance after 0.5 s, percent of the time.
+const DEGRADED_MAX_PCT: f64 = 2.0;
+/// #15's ATE bound (from 0.5 s), and the margin over the injected error for rig errors, m.
+const ATE_MAX_M: f64 = 0.01;
+const INJECTED_MARGIN_M: f64 = 0.005;
+
+/// `x <= bound`, false for NaN (a missing figure fails).
+fn within(x: f64, bound: f64) -> bool {
+    x <= bound
+}
+
+fn pass_cell(failures: &[String]) -> f64 {
+    if failures.is_empty() {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// A 4 s figure-eight with one imperfection (or all): the ESKF configured as a user would,
+/// its figures against the map-consistent truth, and #15's criterion: no LOST, DEGRADED at
+/// most 2 % after 0.5 s, ATE from 0.5 s at most 1 cm (rig errors: the injected error +
+/// 0.5 cm).
+fn imperfect_flight(which: Imperfection, seed: u64) -> Row {
+    let what = format!("imperfect {which:?}");
+    let cfg = imperfect::imperfect_config(which, TrajectoryKind::Figure8, 4.0, seed);
+    let sim = sim(&cfg, &what);
+    let r = run(&sim, &imperfect::eskf_as_configured(&cfg), 0.0, &what);
+    let truth = &sim.map_consistent_truth;
+    let (ate, _) = errors_vs(&r, truth, 0.0);
+    let (ate_s, rot_s) = errors_vs(&r, truth, STEADY_S);
+    let (true_s, _) = errors(&r, &sim, STEADY_S);
+    let degraded = imperfect::state_share(&r, STEADY_S, TrackingState::Degraded);
+    let (nees, _) = mean_nees_vs(&r, truth, 1.0);
+    let bound = if which.bound_is_injected() {
+        imperfect::injected_error_m(&sim, STEADY_S) + INJECTED_MARGIN_M
+    } else {
+        ATE_MAX_M
+    };
+    let mut failed = Vec::new();
+    if r.lost_samples() > 0 {
+        failed.push(format!("LOST {:.2} s", r.seconds_lost));
+    }
+    if degraded > DEGRADED_MAX_PCT {
+        failed.push(format!("DEGRADED {degraded:.1} %"));
+    }
+    if !within(ate_s, bound) {
+        failed.push(format!(
+            "ATE {:.2} > {:.2} cm",
+            ate_s * 100.0,
+            bound * 100.0
+        ));
+    }
+    let mut note = failed.join(", ");
+    let rej = rejections(&r);
+    if !rej.is_empty() {
+        let _ = write!(note, "{}{rej}", if note.is_empty() { "" } else { " | " });
+    }
+    Row {
+        values: vec![
+            ate * 100.0,
+            ate_s * 100.0,
+            rot_s,
+            true_s * 100.0,
+            r.seconds_lost,
+            degraded,
+            r.frames_total as f64,
+            r.frames_accepted() as f64,
+            r.frames_rejected() as f64,
+            nees,
+            bound * 100.0,
+            pass_cell(&failed),
+        ],
+        note,
+    }
+}
+
+const WRONG_START_COLS: &[Col] = &[
+    Col::new("start cm", Worse::Low, 1),
+    Col::new("start deg", Worse::Low, 1),
+    Col::new("worst fix cm", Worse::High, 2),
+    Col::new("accepted", Worse::Low, 0),
+    Col::new("TRACKING s", Worse::High, 2),
+    Col::new("ATE after cm", Worse::High, 2),
+    Col::new("LOST s", Worse::High, 2),
+    Col::new("Done-when", Worse::Pass, 0),
+];
+
+/// #15's wrong start: origin 30 cm / 20 deg off the map-consistent start on a ghosted,
+/// misregistered map, the default initial sigmas. "worst fix" is the error of the state
+/// just after each accepted fix (the log has no fix pose); "TRACKING s" the time from which
+/// the state is TRACKING and never LOST again; ATE from then on. Criterion: worst fix
+/// <= 5 cm, TRACKING within 1 s, ATE after <= 1 cm.
+fn wrong_start_imperfect(seed: u64) -> Row {
+    let what = "wrong start, imperfect map";
+    let cfg = imperfect::wrong_start_imperfect(seed);
+    let sim = sim(&cfg, what);
+    let r = run(&sim, &imperfect::eskf_as_configured(&cfg), 0.0, what);
+    let truth = &sim.map_consistent_truth;
+    let (start_m, start_rad) = pose_distance(&sim.sequence.origin, &truth[0].pose);
+    let worst = imperfect::worst_after_accepted_fix(&r, truth);
+    let tracking = imperfect::time_to_tracking(&r);
+    let t0 = r.estimates.first().map_or(0.0, |e| e.t.as_secs_f64());
+    let ate_after = if tracking.is_finite() {
+        errors_vs(&r, truth, t0 + tracking).0
+    } else {
+        f64::INFINITY
+    };
+    let mut failed = Vec::new();
+    if !within(worst, 0.05) {
+        failed.push(format!("a fix {:.1} cm off", worst * 100.0));
+    }
+    if !within(tracking, 1.0) {
+        failed.push(format!("TRACKING at {tracking:.2} s"));
+    }
+    if !within(ate_after, ATE_MAX_M) {
+        failed.push(format!("ATE after {:.2} cm", ate_after * 100.0));
+    }
+    let mut note = failed.join(", ");
+    let rej = rejections(&r);
+    if !rej.is_empty() {
+        let _ = write!(note, "{}{rej}", if note.is_empty() { "" } else { " | " });
+    }
+    Row {
+        values: vec![
+            start_m * 100.0,
+            start_rad.to_degrees(),
+            worst * 100.0,
+            r.frames_accepted() as f64,
+            tracking,
+            ate_after * 100.0,
+            r.seconds_lost,
+            pass_cell(&failed),
+        ],
+        note,
+    }
+}
+
+const KIDNAP_IMPERFECT_COLS: &[Col] = &[
+    Col::new("jump m", Worse::Low, 2),
+    Col::new("jump deg", Worse::Low, 1),
+    Col::new("to LOST s", Worse::High, 2),
+    Col::new("to TRACKING s", Worse::High, 2),
+    Col::new("ATE after cm", Worse::High, 2),
+    Col::new("Done-when", Worse::Pass, 0),
+];
+
+/// Case 6's kidnap on a ghosted, misregistered, cluttered map, against the map-consistent
+/// truth. Criterion: TRACKING again within 1 s of the jump.
+fn kidnap_imperfect(seed: u64) -> Row {
+    let what = "kidnap, imperfect map";
+    let cfg = imperfect::kidnap_imperfect(seed);
+    let sim = sim(&cfg, what);
+    let k = sim
+        .kidnap
+        .as_ref()
+        .unwrap_or_else(|| panic!("{what}, seed {seed}: no jump injected"));
+    let r = run(&sim, &imperfect::eskf_as_configured(&cfg), 0.0, what);
+    let (lost, back) = r.lost_then_tracking(k.t);
+    let since = |t: Option<maploc_geom::MonoTime>| t.map_or(f64::INFINITY, |t| t.secs_since(k.t));
+    let truth = &sim.map_consistent_truth;
+    let ate_after = back.map_or(f64::INFINITY, |b| {
+        errors_vs(&r, truth, b.as_secs_f64() + 0.5).0
+    });
+    let back_s = since(back);
+    let mut note = if back_s <= 1.0 {
+        String::new()
+    } else {
+        format!("TRACKING again after {back_s:.2} s")
+    };
+    let rej = rejections(&r);
+    if !rej.is_empty() {
+        let _ = write!(note, "{}{rej}", if note.is_empty() { "" } else { " | " });
+    }
+    Row {
+        values: vec![
+            k.translation_m,
+            k.rotation_rad.to_degrees(),
+            since(lost),
+            back_s,
+            ate_after * 100.0,
+            if back_s <= 1.0 { 1.0 } else { 0.0 },
+        ],
+        note,
+    }
+}
+
+/// #15's delayed-fix line on case 11: median over seeds of ATE at 100 / 300 ms over zero
+/// latency at most 1.3x / 2.1x.
+fn delayed_done_when(rows: &[&Row]) -> String {
+    let ratio = |i: usize| median(&rows.iter().map(|r| r.values[i]).collect::<Vec<_>>());
+    let (r100, r300) = (ratio(3), ratio(4));
+    let ok = r100 <= 1.3 && r300 <= 2.1;
+    format!(
+        "{}: median 100/0 = {r100:.2} (<= 1.3), 300/0 = {r300:.2} (<= 2.1)",
+        if ok { "PASS" } else { "FAIL" }
+    )
+}
+
+/// A case with a Done-when column: PASS when every seed passes, else the failing seeds.
+fn pass_column_done_when(cols: &[Col], rows: &[(u64, Option<&Row>)]) -> String {
+    let Some(i) = cols.iter().position(|c| c.worse == Worse::Pass) else {
+        return String::new();
+    };
+    let failing: Vec<String> = rows
+        .iter()
+        .filter(|(_, r)| r.is_none_or(|r| r.values[i] < 0.5))
+        .map(|(seed, r)| match r {
+            Some(r) => format!("seed {seed} ({})", r.note.split(" | ").next().unwrap_or("")),
+            None => format!("seed {seed} (run failed)"),
+        })
+        .collect();
+    if failing.is_empty() {
+        format!("PASS ({} seeds)", rows.len())
+    } else {
+        format!(
+            "FAIL {}/{} seeds: {}",
+            failing.len(),
+            rows.len(),
+            failing.join("; ")
+        )
+    }
+}
+
+// ---------------------------------------------------------------------------------------
 // Tables
 // ---------------------------------------------------------------------------------------
 
@@ -480,6 +733,8 @@ enum Worse {
     Low,
     /// Farther from this value (either side).
     FarFrom(f64),
+    /// A verdict: 1 = PASS, 0 = FAIL; the worst row is FAIL when any seed fails.
+    Pass,
 }
 
 struct Col {
@@ -515,6 +770,7 @@ fn worst(v: &[f64], worse: Worse) -> f64 {
         Worse::High => x,
         Worse::Low => -x,
         Worse::FarFrom(c) => (x - c).abs(),
+        Worse::Pass => -x,
     };
     v.iter()
         .copied()
@@ -524,6 +780,16 @@ fn worst(v: &[f64], worse: Worse) -> f64 {
             _ => badness(*a).total_cmp(&badness(*b)),
         })
         .unwrap_or(f64::NAN)
+}
+
+fn verdict_cell(x: f64) -> &'static str {
+    if x.is_nan() {
+        "-"
+    } else if x >= 0.5 {
+        "PASS"
+    } else {
+        "FAIL"
+    }
 }
 
 fn cell(x: f64, decimals: usize) -> String {
@@ -547,7 +813,11 @@ fn table(title: &str, cols: &[Col], rows: &[(u64, Option<&Row>)]) -> String {
     let line = |s: &mut String, label: &str, values: &[f64], note: &str| {
         let _ = write!(s, "{label:>6}");
         for ((c, w), x) in cols.iter().zip(&widths).zip(values) {
-            let _ = write!(s, "  {:>w$}", cell(*x, c.decimals));
+            let text = match c.worse {
+                Worse::Pass => verdict_cell(*x).to_string(),
+                _ => cell(*x, c.decimals),
+            };
+            let _ = write!(s, "  {text:>w$}");
         }
         if !note.is_empty() {
             let _ = write!(s, "  {note}");
@@ -567,7 +837,15 @@ fn table(title: &str, cols: &[Col], rows: &[(u64, Option<&Row>)]) -> String {
         }
     }
     let column = |i: usize| done.iter().map(|r| r.values[i]).collect::<Vec<_>>();
-    let med: Vec<f64> = (0..cols.len()).map(|i| median(&column(i))).collect();
+    // A median verdict means nothing: "-".
+    let med: Vec<f64> = cols
+        .iter()
+        .enumerate()
+        .map(|(i, c)| match c.worse {
+            Worse::Pass => f64::NAN,
+            _ => median(&column(i)),
+        })
+        .collect();
     let bad: Vec<f64> = cols
         .iter()
         .enumerate()
@@ -578,10 +856,14 @@ fn table(title: &str, cols: &[Col], rows: &[(u64, Option<&Row>)]) -> String {
     s
 }
 
+/// How a case's rows read against #15's Done-when, for the closing summary.
+type DoneWhen = fn(&[Col], &[(u64, Option<&Row>)]) -> String;
+
 struct Case {
     title: String,
     cols: &'static [Col],
     run: Box<dyn Fn(u64) -> Row + Sync>,
+    done_when: Option<DoneWhen>,
 }
 
 fn cases() -> Vec<Case> {
@@ -594,6 +876,7 @@ fn cases() -> Vec<Case> {
         (TrajectoryKind::Aggressive, 3.0),
     ] {
         v.push(Case {
+            done_when: None,
             title: format!(
                 "Flight {kind:?}, {secs} s, tilted map: true path length, time of the first \
                  accepted fix, ESKF ATE (cm) / rotation RMSE (deg) over the whole flight and \
@@ -609,6 +892,7 @@ fn cases() -> Vec<Case> {
         title: title.to_string(),
         cols,
         run: Box::new(run),
+        done_when: None,
     };
     v.push(fixed(
         "Delayed fixes, Figure8 3 s: ATE (cm, from 0.5 s) at 0 / 100 / 300 ms latency, ratio to \
@@ -647,17 +931,59 @@ fn cases() -> Vec<Case> {
         FLYING_COLS,
         flying_pixels,
     ));
-    v.push(fixed(
-        "Delayed fixes after convergence, Figure8 8 s: as case 5, ATE (cm) from 2 s",
-        DELAY_COLS,
-        delayed_fixes_converged,
-    ));
+    v.push(Case {
+        done_when: Some(|_, rows| {
+            let done: Vec<&Row> = rows.iter().filter_map(|(_, r)| *r).collect();
+            delayed_done_when(&done)
+        }),
+        ..fixed(
+            "Delayed fixes after convergence, Figure8 8 s: as case 5, ATE (cm) from 2 s",
+            DELAY_COLS,
+            delayed_fixes_converged,
+        )
+    });
     v.push(fixed(
         "Delayed fixes with the calibration known (origin exact, no IMU biases, the filter \
          told so), Figure8 8 s: as case 11, the cost left without a calibration to learn",
         DELAY_COLS,
         delayed_fixes_calibration_known,
     ));
+    // Issue #15: what real data has.
+    for which in Imperfection::EACH {
+        v.push(Case {
+            title: format!(
+                "Imperfect data: {}, Figure8 4 s, the ESKF configured as stated (rig, nominal \
+                 IMU model), against the map-consistent truth: ATE (cm) whole / from 0.5 s, \
+                 rotation (deg) from 0.5 s, ATE from 0.5 s against the true poses, LOST time, \
+                 DEGRADED share after 0.5 s, frames, mean NEES (from 1 s), #15's ATE bound and \
+                 verdict (no LOST, DEGRADED <= 2 %, ATE from 0.5 s <= bound)",
+                which.label()
+            ),
+            cols: IMPERFECT_COLS,
+            run: Box::new(move |seed| imperfect_flight(which, seed)),
+            done_when: Some(pass_column_done_when),
+        });
+    }
+    v.push(Case {
+        done_when: Some(pass_column_done_when),
+        ..fixed(
+            "Wrong start 30 cm / 20 deg on a ghosted, misregistered map, default initial \
+             sigmas, Figure8 3 s, against the map-consistent truth: worst state error just \
+             after an accepted fix, time to TRACKING for good, ATE after it (verdict: fix <= \
+             5 cm, TRACKING <= 1 s, ATE <= 1 cm)",
+            WRONG_START_COLS,
+            wrong_start_imperfect,
+        )
+    });
+    v.push(Case {
+        done_when: Some(pass_column_done_when),
+        ..fixed(
+            "Kidnap at 1.5 s on a ghosted, misregistered, cluttered map, Figure8 3.2 s: as \
+             case 6, against the map-consistent truth (verdict: TRACKING again within 1 s)",
+            KIDNAP_IMPERFECT_COLS,
+            kidnap_imperfect,
+        )
+    });
     v
 }
 
@@ -735,6 +1061,7 @@ fn full_matrix() {
     });
     let results = results.into_inner().expect("workers joined");
     let mut report = String::new();
+    let mut summary = String::new();
     let mut failures = Vec::new();
     for &c in &selected {
         let case = &cases[c];
@@ -759,8 +1086,19 @@ fn full_matrix() {
             case.cols,
             &rows,
         ));
+        if let Some(done_when) = case.done_when {
+            let _ = writeln!(
+                summary,
+                "  case {:>2}: {}",
+                c + 1,
+                done_when(case.cols, &rows)
+            );
+        }
     }
     println!("{report}");
+    if !summary.is_empty() {
+        println!("\n== Issue #15 Done-when, per case (printed, not asserted)\n{summary}");
+    }
     println!(
         "full matrix: {} runs in {:.1} s wall on {threads} threads",
         jobs.len(),

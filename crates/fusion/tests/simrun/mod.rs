@@ -6,7 +6,10 @@
 use maploc_fusion::driver::{self, DriverParams, RunResult};
 use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::LocalizerParams;
+use maploc_geom::StampedPose;
 use maploc_sim::{simulate, MapTilt, OriginError, SimConfig, SimOutput, TrajectoryKind};
+
+pub mod imperfect;
 
 /// How far off the configured noise densities are from the simulated ones (2x too small).
 pub const OFF: f64 = 0.5;
@@ -78,9 +81,14 @@ pub fn after<'a>(
 
 /// Position (m) and rotation (rad) error of every estimate, with its time (s).
 pub fn per_sample_errors(r: &RunResult, sim: &SimOutput) -> Vec<(f64, f64, f64)> {
+    per_sample_errors_vs(r, &sim.sequence.ground_truth)
+}
+
+/// [`per_sample_errors`] against another truth at the same stamps (e.g. the map-consistent).
+pub fn per_sample_errors_vs(r: &RunResult, truth: &[StampedPose]) -> Vec<(f64, f64, f64)> {
     r.estimates
         .iter()
-        .zip(&sim.sequence.ground_truth)
+        .zip(truth)
         .map(|(e, g)| {
             assert_eq!(e.t, g.t, "estimate and truth stamps differ");
             (
@@ -94,8 +102,13 @@ pub fn per_sample_errors(r: &RunResult, sim: &SimOutput) -> Vec<(f64, f64, f64)>
 
 /// ATE (m) and rotation RMSE (deg) of estimates from `from_s` on; infinite when none.
 pub fn errors(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
+    errors_vs(r, &sim.sequence.ground_truth, from_s)
+}
+
+/// [`errors`] against another truth at the same stamps.
+pub fn errors_vs(r: &RunResult, truth: &[StampedPose], from_s: f64) -> (f64, f64) {
     let (mut s, mut q, mut n) = (0.0, 0.0, 0usize);
-    for (t, dp, dr) in per_sample_errors(r, sim) {
+    for (t, dp, dr) in per_sample_errors_vs(r, truth) {
         if t >= from_s {
             s += dp * dp;
             q += dr * dr;
@@ -111,13 +124,13 @@ pub fn errors(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
 /// Mean position NEES over one estimate per 8 IMU samples after `from_s`, and the effective
 /// number of independent samples behind that mean.
 pub fn mean_nees(r: &RunResult, sim: &SimOutput, from_s: f64) -> (f64, f64) {
+    mean_nees_vs(r, &sim.sequence.ground_truth, from_s)
+}
+
+/// [`mean_nees`] against another truth at the same stamps.
+pub fn mean_nees_vs(r: &RunResult, truth: &[StampedPose], from_s: f64) -> (f64, f64) {
     let mut v = Vec::new();
-    for (e, g) in r
-        .estimates
-        .iter()
-        .zip(&sim.sequence.ground_truth)
-        .step_by(8)
-    {
+    for (e, g) in r.estimates.iter().zip(truth).step_by(8) {
         if e.t.as_secs_f64() < from_s {
             continue;
         }
