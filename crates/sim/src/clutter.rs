@@ -27,6 +27,8 @@ const PROBE_W: u32 = 48;
 const PROBE_H: u32 = 36;
 /// A box that takes the mean share above this multiple of the target is not kept.
 const OVERSHOOT: f64 = 1.3;
+/// Candidate boxes tried per allowed object before giving up on the target.
+const ATTEMPTS_PER_OBJECT: u32 = 10;
 
 /// Share of each probe's valid pixels that lie on clutter.
 struct Probes {
@@ -72,26 +74,32 @@ impl Probes {
         }
     }
 
-    /// Clutter share of probe `i`, and the cloud it was measured on.
-    fn measure(&mut self, scene: &Scene, i: usize) -> f64 {
+    /// Every probe's clutter share and depth image (z per pixel, NaN = none).
+    fn measure(&mut self, scene: &Scene) -> (Vec<f64>, Vec<Vec<f32>>) {
         let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
         let mut flying = Vec::new();
-        self.renderer.render(
-            scene,
-            &self.poses[i],
-            &self.cam,
-            &mut rng,
-            &mut self.cloud,
-            &mut flying,
-        );
-        self.renderer
-            .clutter_pixels(scene.solids.len(), &mut self.labels);
-        let valid = self.cloud.count_finite();
-        if valid == 0 {
-            0.0
-        } else {
-            self.labels.len() as f64 / valid as f64
+        let mut shares = Vec::with_capacity(PROBES);
+        let mut depths = Vec::with_capacity(PROBES);
+        for pose in &self.poses {
+            self.renderer.render(
+                scene,
+                pose,
+                &self.cam,
+                &mut rng,
+                &mut self.cloud,
+                &mut flying,
+            );
+            self.renderer
+                .clutter_pixels(scene.solids.len(), &mut self.labels);
+            let valid = self.cloud.count_finite();
+            shares.push(if valid == 0 {
+                0.0
+            } else {
+                self.labels.len() as f64 / valid as f64
+            });
+            depths.push(self.cloud.points.iter().map(|p| p.z).collect());
         }
+        (shares, depths)
     }
 }
 
@@ -111,24 +119,22 @@ pub fn place_clutter(
         .map(|i| tr.flight((i as f64 * 0.05).min(duration_s)).position)
         .collect();
     let mut probes = Probes::new(tr, t_imu_cam, cam, duration_s);
-    let mut share: Vec<f64> = (0..PROBES).map(|i| probes.measure(&work, i)).collect();
+    let (mut share, mut depth) = probes.measure(&work);
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let least = |s: &[f64]| s.iter().copied().fold(f64::INFINITY, f64::min);
     let mut attempts = 0;
     while work.clutter.len() < cfg.max_objects as usize
         && (mean(&share) < cfg.fraction || least(&share) < 0.5 * cfg.fraction)
-        && attempts < 50 * cfg.max_objects.max(1)
+        && attempts < ATTEMPTS_PER_OBJECT * cfg.max_objects.max(1)
     {
         attempts += 1;
         // The probe with the least clutter, so that it spreads over the flight.
         let j = (0..PROBES)
             .min_by(|&a, &b| share[a].total_cmp(&share[b]))
             .unwrap_or(0);
-        // Re-render probe j to read the depth the chosen ray hits.
-        probes.measure(&work, j);
         let u = rng.random_range(0.2..0.8) * PROBE_W as f64;
         let v = rng.random_range(0.2..0.8) * PROBE_H as f64;
-        let hit = probes.cloud.at(u as u32, v as u32).z as f64;
+        let hit = depth[j][(v as u32 * PROBE_W + u as u32) as usize] as f64;
         let far = if hit.is_finite() {
             (hit - 0.3).min(2.8)
         } else {
@@ -166,12 +172,12 @@ pub fn place_clutter(
             .all(|q| b.distance_outside(q) >= PATH_CLEARANCE_M);
         if inside && clear {
             work.clutter.push(b);
-            let with: Vec<f64> = (0..PROBES).map(|i| probes.measure(&work, i)).collect();
+            let (with, with_depth) = probes.measure(&work);
             // One box too many overshoots: try another (a smaller or farther one fits).
             if mean(&with) > OVERSHOOT * cfg.fraction {
                 work.clutter.pop();
             } else {
-                share = with;
+                (share, depth) = (with, with_depth);
             }
         }
     }
