@@ -494,9 +494,24 @@ const IMPERFECT_COLS: &[Col] = &[
     Col::new("accepted", Worse::Low, 0),
     Col::new("rejected", Worse::High, 0),
     Col::new("NEES", Worse::FarFrom(3.0), 2),
+    Col::new("clutter %", Worse::High, 1),
+    Col::new("max clutter %", Worse::High, 1),
     Col::new("bound cm", Worse::Low, 2),
     Col::new("Done-when", Worse::Pass, 0),
 ];
+
+/// Mean and largest share (%) of a frame's valid points that lie on clutter.
+fn clutter_shares(sim: &SimOutput) -> (f64, f64) {
+    let shares: Vec<f64> = sim
+        .sequence
+        .frames
+        .iter()
+        .zip(&sim.clutter_pixels)
+        .map(|(f, c)| 100.0 * c.len() as f64 / f.cloud.count_finite().max(1) as f64)
+        .collect();
+    let mean = shares.iter().sum::<f64>() / shares.len().max(1) as f64;
+    (mean, shares.iter().copied().fold(0.0, f64::max))
+}
 
 /// #15's DEGRADED allowance after 0.5 s, percent of the time.
 const DEGRADED_MAX_PCT: f64 = 2.0;
@@ -532,6 +547,7 @@ fn imperfect_flight(which: Imperfection, seed: u64) -> Row {
     let (true_s, _) = errors(&r, &sim, STEADY_S);
     let degraded = imperfect::state_share(&r, STEADY_S, TrackingState::Degraded);
     let (nees, _) = mean_nees_vs(&r, truth, 1.0);
+    let (clutter, clutter_max) = clutter_shares(&sim);
     let bound = if which.bound_is_injected() {
         imperfect::injected_error_m(&sim, STEADY_S) + INJECTED_MARGIN_M
     } else {
@@ -568,6 +584,8 @@ fn imperfect_flight(which: Imperfection, seed: u64) -> Row {
             r.frames_accepted() as f64,
             r.frames_rejected() as f64,
             nees,
+            clutter,
+            clutter_max,
             bound * 100.0,
             pass_cell(&failed),
         ],
@@ -955,8 +973,8 @@ fn cases() -> Vec<Case> {
                 "Imperfect data: {}, Figure8 4 s, the ESKF configured as stated (rig, nominal \
                  IMU model), against the map-consistent truth: ATE (cm) whole / from 0.5 s, \
                  rotation (deg) from 0.5 s, ATE from 0.5 s against the true poses, LOST time, \
-                 DEGRADED share after 0.5 s, frames, mean NEES (from 1 s), #15's ATE bound and \
-                 verdict (no LOST, DEGRADED <= 2 %, ATE from 0.5 s <= bound)",
+                 DEGRADED share after 0.5 s, frames, mean NEES (from 1 s), share of the frame \
+                 points on clutter (mean, largest), #15's ATE bound and verdict (no LOST, DEGRADED <= 2 %, ATE from 0.5 s <= bound)",
                 which.label()
             ),
             cols: IMPERFECT_COLS,
