@@ -820,6 +820,22 @@ fn cell(x: f64, decimals: usize) -> String {
     }
 }
 
+/// `: name=value ...` of one row, for the progress lines.
+fn row_line(cols: &[Col], row: &Row) -> String {
+    let mut s = String::from(":");
+    for (c, x) in cols.iter().zip(&row.values) {
+        let v = match c.worse {
+            Worse::Pass => verdict_cell(*x).to_string(),
+            _ => cell(*x, c.decimals),
+        };
+        let _ = write!(s, " {}={v}", c.name.replace(' ', "_"));
+    }
+    if !row.note.is_empty() {
+        let _ = write!(s, " | {}", row.note);
+    }
+    s
+}
+
 /// One case's table: a row per seed (with its note), then median and worst.
 fn table(title: &str, cols: &[Col], rows: &[(u64, Option<&Row>)]) -> String {
     let widths: Vec<usize> = cols.iter().map(|c| c.name.len().max(6)).collect();
@@ -1065,13 +1081,16 @@ fn full_matrix() {
                 let t0 = Instant::now();
                 let out = catch_unwind(AssertUnwindSafe(|| (cases[c].run)(seed)))
                     .map_err(|p| panic_text(p.as_ref()));
+                // The row as well, so that a run cut short still leaves its figures.
                 eprintln!(
-                    "  [{}/{}] case {} seed {seed}: {} in {:.1} s",
+                    "  [{}/{}] case {} seed {seed}: {} in {:.1} s{}",
                     j + 1,
                     jobs.len(),
                     c + 1,
                     if out.is_ok() { "done" } else { "FAILED" },
-                    t0.elapsed().as_secs_f64()
+                    t0.elapsed().as_secs_f64(),
+                    out.as_ref()
+                        .map_or(String::new(), |r| row_line(cases[c].cols, r))
                 );
                 results.lock().expect("no worker panics holding the lock")[j] = Some(out);
             });
