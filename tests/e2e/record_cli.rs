@@ -202,7 +202,7 @@ fn a_finished_recording_counts_every_line_and_replays() {
                 "record",
                 d,
                 "--depth-format",
-                "png",
+                "pcd",
                 "--duration",
                 "1.5",
                 "--traces",
@@ -213,7 +213,7 @@ fn a_finished_recording_counts_every_line_and_replays() {
     ));
     assert!(out.contains("record summary: recorded"), "{out}");
     let dir = tmp.path().join("sequence_1");
-    assert!(dir.join("depth_camera.txt").is_file());
+    assert!(dir.join("clouds/cloud_1.pcd").is_file());
     check_synthetic_trace(&dir);
     let (imu, frames) = check_cut_folder(tmp.path(), "finished");
     let params = std::fs::read_to_string(dir.join("parameters.txt")).unwrap();

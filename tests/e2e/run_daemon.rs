@@ -675,6 +675,8 @@ fn a_full_disk_stops_the_recording_cleanly_while_odometry_keeps_its_rate() {
             out_dir.to_str().unwrap(),
             "--record-byte-budget",
             "2500000",
+            "--record-depth-format",
+            "pcd",
         ],
         socket.local_addr().unwrap(),
     );

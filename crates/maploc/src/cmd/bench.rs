@@ -21,6 +21,10 @@ pub struct BenchArgs {
     /// Repetitions per stage.
     #[arg(long, default_value_t = 30)]
     pub reps: usize,
+    /// Where the recording stage writes (and then removes) its frames: put it on the disk
+    /// the recordings go to (default: the system's temporary directory).
+    #[arg(long)]
+    pub record_dir: Option<std::path::PathBuf>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -116,6 +120,17 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         imu_loc.on_imu(r);
     }
     let imu_us = t.elapsed().as_secs_f64() * 1e6 / imu.len().max(1) as f64;
+    let record_dir = args.record_dir.clone().unwrap_or_else(std::env::temp_dir);
+    let record_dir = record_dir.join(format!("maploc-bench-{}", std::process::id()));
+    // Two syncs' worth of frames at least.
+    let record_frames = reps.max(30);
+    let recording = [
+        maploc_formats::sequence::CloudFormat::Pcd,
+        maploc_formats::sequence::CloudFormat::Png,
+    ]
+    .map(|fmt| crate::cmd::bench_record::measure(&record_dir, &depth, range, fmt, record_frames));
+    let _ = std::fs::remove_dir(&record_dir);
+    let recording = recording.into_iter().collect::<anyhow::Result<Vec<_>>>()?;
     let (p, f, r) = (median(t_proj), median(t_filt), median(t_reg));
     if args.json {
         println!(
@@ -126,6 +141,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "projection_ms": p, "filters_ms": f, "registration_ms": r,
                 "frame_total_ms": p + f + r, "imu_step_us": imu_us,
                 "filtered_points": filtered.len(),
+                "recording": recording.iter().map(|c| serde_json::json!({
+                    "format": c.format.extension(),
+                    "bytes_per_frame": c.bytes_per_frame,
+                    "mb_per_s_at_30hz": c.mb_per_s_at_30hz(),
+                    "cpu_ms_per_frame": c.cpu_ms,
+                    "wall_ms_per_frame": c.wall_ms,
+                })).collect::<Vec<_>>(),
             })
         );
     } else {
@@ -144,6 +166,18 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             p + f + r
         );
         println!("IMU step      {imu_us:8.3} us (budget 5 us)");
+        for c in &recording {
+            println!(
+                "record {}    {:8.3} ms CPU, {:.3} ms wall per frame (30 Hz needs < 33.3), \
+                 {:.0} kB per frame = {:.1} MB/s at 30 Hz; {record_frames} frames in {}",
+                c.format.extension(),
+                c.cpu_ms,
+                c.wall_ms,
+                c.bytes_per_frame / 1e3,
+                c.mb_per_s_at_30hz(),
+                record_dir.display()
+            );
+        }
     }
     Ok(())
 }

@@ -2,6 +2,7 @@
 
 pub mod ahrs;
 pub mod bench;
+pub mod bench_record;
 pub mod calibrate;
 pub mod dataset;
 pub mod demo;

@@ -67,8 +67,9 @@ pub struct RecordArgs {
     /// the trace is what a PhidgetSpatial 1044 would have sent for the recorded samples.
     #[arg(long)]
     pub traces: bool,
-    /// How frames are stored.
-    #[arg(long, value_enum, default_value = "pcd")]
+    /// How frames are stored: `png` keeps up with 640x480 at 30 Hz on a 2-core machine, `pcd`
+    /// (PCL-readable, 5x the bytes and 9x the CPU) does not (README, "Recording").
+    #[arg(long, value_enum, default_value = "png")]
     pub depth_format: DepthFormatArg,
     /// Configuration file (`[camera] depth_range`, `[devices]`).
     #[arg(long)]

@@ -96,7 +96,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "OUT_DIR")]
     pub record: Option<PathBuf>,
     /// How `--record` stores frames.
-    #[arg(long, value_enum, default_value = "pcd")]
+    #[arg(long, value_enum, default_value = "png")]
     pub record_depth_format: crate::cmd::record::DepthFormatArg,
     /// Testing: `--record`'s disk is full after this many bytes.
     #[arg(long, hide = true)]
