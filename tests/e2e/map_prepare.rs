@@ -184,3 +184,52 @@ fn bad_input_fails_naming_the_file() {
     );
     assert!(!Path::new(&out).exists() && !dir.path().join("out.pcd.prepared.toml").exists());
 }
+
+#[test]
+fn the_index_kept_beside_a_prepared_map_is_loaded_and_a_damaged_one_rebuilt_with_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let run = |args: &[&str]| maploc_e2e::maploc(args);
+    let o = run(&["simulate", d, "--duration", "1", "--resolution", "160x120"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let map = dir.path().join("map.pcd");
+    let m = map.to_str().unwrap();
+    let o = maploc(&[m, m, "--voxel", "off", "--sor", "off"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let index = dir.path().join("map.pcd.index");
+    assert!(
+        text(&o.stdout).contains(&format!("wrote {}", index.display())),
+        "{}",
+        text(&o.stdout)
+    );
+    let replay = || run(&["replay", d, "-s", "1"]);
+    let o = replay();
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("index loaded from"), "{stderr}");
+    assert!(!stderr.contains("warning"), "{stderr}");
+    let ate = |s: &str| s.lines().find(|l| l.starts_with("ATE")).map(str::to_owned);
+    let loaded_ate = ate(&stdout).expect("an ATE line");
+    // One byte flipped: not trusted, indexed again with one warning, the same result.
+    let mut bytes = std::fs::read(&index).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&index, &bytes).unwrap();
+    let o = replay();
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(o.status.success(), "{stderr}");
+    assert_eq!(stderr.matches("warning").count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("map.pcd.index is damaged") && stderr.contains("indexed in"),
+        "{stderr}"
+    );
+    assert_eq!(
+        ate(&stdout),
+        Some(loaded_ate),
+        "the same localization either way"
+    );
+    // `map index` writes a fresh one.
+    let o = run(&["map", "index", m]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(text(&replay().stderr).contains("index loaded from"));
+}

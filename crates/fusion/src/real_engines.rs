@@ -136,9 +136,23 @@ pub fn build_localizer(
     map: &PointCloud,
     seq: &maploc_geom::Sequence,
 ) -> Result<RealLocalizer, FusionError> {
-    let (frame, icp) = mode_engines(params.mode, &engines.frame, &engines.icp);
+    // The frame chain first: a bad setting should not wait for the map to be indexed.
+    let (frame, _) = mode_engines(params.mode, &engines.frame, &engines.icp);
     frame.validate().map_err(FusionError::FrameChain)?;
     let index = MapIndex::build(map, &engines.map_index).map_err(FusionError::MapIndex)?;
+    build_localizer_on(params, engines, index, seq)
+}
+
+/// [`build_localizer`] on a map indexed already (with `engines.map_index`), such as one
+/// stored beside a prepared map.
+pub fn build_localizer_on(
+    params: &crate::LocalizerParams,
+    engines: &EngineParams,
+    index: MapIndex,
+    seq: &maploc_geom::Sequence,
+) -> Result<RealLocalizer, FusionError> {
+    let (frame, icp) = mode_engines(params.mode, &engines.frame, &engines.icp);
+    frame.validate().map_err(FusionError::FrameChain)?;
     let registrar = IcpRegistrar::new(index, icp).map_err(FusionError::Icp)?;
     let fallback = &seq.imu[..seq.imu.len().min(50)];
     let init = crate::Init {

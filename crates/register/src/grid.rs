@@ -37,19 +37,35 @@ impl Default for GridParams {
     }
 }
 
-const NONE: u32 = u32::MAX;
+pub(crate) const NONE: u32 = u32::MAX;
 
 /// See the module docs.
 #[derive(Clone, Debug)]
 pub struct NearestGrid {
-    origin: [f32; 3],
-    cell: f32,
+    pub(crate) origin: [f32; 3],
+    pub(crate) cell: f32,
     inv_cell: f32,
-    dims: [usize; 3],
-    nearest: Vec<u32>,
+    pub(crate) dims: [usize; 3],
+    pub(crate) nearest: Vec<u32>,
 }
 
 impl NearestGrid {
+    /// A grid from what [`crate::map_index::stored`] kept of one (checked there).
+    pub(crate) fn from_parts(
+        origin: [f32; 3],
+        cell: f32,
+        dims: [usize; 3],
+        nearest: Vec<u32>,
+    ) -> Self {
+        NearestGrid {
+            origin,
+            cell,
+            inv_cell: 1.0 / cell,
+            dims,
+            nearest,
+        }
+    }
+
     /// Builds the grid over `points[i]` for every `i` with `is_site(i)`. Returns `None` when
     /// there is no site.
     pub fn build(

@@ -2,7 +2,6 @@
 //! nearest-point grid.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
-use maploc_geom::cloud::is_finite;
 use maploc_geom::PointCloud;
 use serde::{Deserialize, Serialize};
 use std::num::NonZeroUsize;
@@ -13,6 +12,7 @@ use crate::normals::{pca_normal, NormalQuality};
 
 mod cell_knn;
 mod facing;
+pub mod stored;
 use cell_knn::CellKnn;
 
 /// How the map is indexed.
@@ -93,12 +93,7 @@ impl MapIndex {
                 why: "must be > 0",
             });
         }
-        let points: Vec<[f32; 3]> = map
-            .points
-            .iter()
-            .filter(|p| is_finite(p))
-            .map(|p| [p.x, p.y, p.z])
-            .collect();
+        let points = stored::finite_points(map);
         if points.is_empty() {
             return Err(RegisterError::EmptyMap { total: map.len() });
         }

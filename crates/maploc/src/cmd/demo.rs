@@ -55,6 +55,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             seq,
             &mut seq.frames.as_slice(),
             &sim.map,
+            None,
             &params,
             &EngineParams::default(),
             0.0,

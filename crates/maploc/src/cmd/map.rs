@@ -4,7 +4,8 @@
 //! voxel grid, SOR, ROR; flags override single steps), prints what each step removed, writes
 //! `OUT.pcd` and the sidecar `OUT.pcd.prepared.toml` that marks it as prepared
 //! (`config::map::prepared_sidecar`), so `replay`/`run` load it without filtering again.
-//! `maploc map build` ([`super::map_build`]) makes a map from posed depth frames.
+//! `maploc map build` ([`super::map_build`]) makes a map from posed depth frames. Both, and
+//! `maploc map index MAP`, write the map's index beside it (`crate::map_store`).
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -30,13 +31,39 @@ pub enum MapCommand {
     /// Fuse posed depth frames (a dataset folder, or a sequence and a trajectory) into a
     /// prepared map: voxel centroids of what several frames saw.
     Build(super::map_build::BuildArgs),
+    /// (Re)write the index kept beside a map (MAP.index), which `run`, `replay` and
+    /// `register` load instead of indexing at start; `prepare` and `build` write it too.
+    Index(IndexArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct IndexArgs {
+    /// The map (PCD) to index.
+    pub map: PathBuf,
 }
 
 pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
     match cmd {
         MapCommand::Prepare(args) => prepare(&args),
         MapCommand::Build(args) => super::map_build::run(&args),
+        MapCommand::Index(args) => store_index(&args.map),
     }
+}
+
+/// [`store_index`] after writing a map: the map is there either way, so a failure is a
+/// warning (`run` and `replay` then index it at start, or say why they cannot).
+pub fn keep_index(map: &Path) {
+    if let Err(e) = store_index(map) {
+        eprintln!("warning: no index kept beside the map: {e:#}");
+    }
+}
+
+/// Writes `<map>.index` with the index parameters `run` and `replay` use.
+pub fn store_index(map: &Path) -> anyhow::Result<()> {
+    let params = maploc_fusion::real_engines::EngineParams::default().map_index;
+    let (path, secs) = crate::map_store::write_index(map, &params)?;
+    println!("wrote {} (the map indexed in {secs:.2} s)", path.display());
+    Ok(())
 }
 
 /// A command-line override of one filter step: a value, or `off`.
@@ -233,6 +260,7 @@ fn prepare(args: &PrepareArgs) -> anyhow::Result<()> {
         prepared.len(),
         sidecar_path.display()
     );
+    keep_index(&args.output);
     Ok(())
 }
 

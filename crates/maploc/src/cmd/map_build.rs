@@ -426,6 +426,7 @@ fn write_map(
         },
     }
     .write(path)?;
+    super::map::keep_index(path);
     Ok(())
 }
 

@@ -207,8 +207,16 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
     let mut icp = Icp::new(params).context("registration parameters")?;
 
     let t = Instant::now();
-    let map = MapIndex::build(&target, &map_params)
-        .with_context(|| format!("indexing the target {}", args.target.display()))?;
+    // The index stored beside a prepared map holds what point-to-plane uses; p2p's
+    // tree-only index is cheaper to build than to check.
+    let stored = (map_params == maploc_fusion::real_engines::EngineParams::default().map_index)
+        .then(|| crate::map_store::stored_index(&args.target, &target, &map_params))
+        .flatten();
+    let map = match stored {
+        Some(index) => index,
+        None => MapIndex::build(&target, &map_params)
+            .with_context(|| format!("indexing the target {}", args.target.display()))?,
+    };
     let index = ms(t);
     let t = Instant::now();
     let r = icp.align(&map, &source, &init).with_context(|| {

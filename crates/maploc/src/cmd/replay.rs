@@ -10,7 +10,7 @@ use clap::Args;
 
 use maploc_formats::sequence::SequenceIndex;
 use maploc_fusion::driver::{self, DriverParams, FrameSource, Progress, RunResult};
-use maploc_fusion::real_engines::{build_localizer, EngineParams};
+use maploc_fusion::real_engines::{build_localizer, build_localizer_on, EngineParams};
 use maploc_fusion::{LocalizerParams, Mode};
 use maploc_geom::{CloudFrame, Point, PointCloud, Sequence, StampedPose};
 
@@ -110,6 +110,7 @@ pub fn process(
     seq: &Sequence,
     frames: &mut impl FrameSource<Error: std::fmt::Display>,
     map: &PointCloud,
+    map_file: Option<&Path>,
     params: &LocalizerParams,
     engines: &EngineParams,
     latency_s: f64,
@@ -118,7 +119,14 @@ pub fn process(
     if seq.imu.is_empty() {
         bail!("the sequence has no IMU samples: nothing to localize");
     }
-    let mut loc = build_localizer(params, engines, map, seq)?;
+    // A map read from a file may have its index stored beside it.
+    let mut loc = match map_file {
+        Some(file) => {
+            let index = crate::map_store::index_map(Some(file), map, &engines.map_index, label)?;
+            build_localizer_on(params, engines, index, seq)?
+        }
+        None => build_localizer(params, engines, map, seq)?,
+    };
     let t0 = Instant::now();
     let mut clock = || t0.elapsed().as_nanos() as u64;
     let bar = std::io::stderr().is_terminal().then(|| {
@@ -379,6 +387,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         &seq,
         &mut frames,
         &map,
+        Some(&map_path),
         &params,
         &engines,
         args.latency_ms * 1e-3,
@@ -439,12 +448,23 @@ mod tests {
         let (seq, mut frames) = DiskFrames::open(dir.path(), 1).unwrap();
         assert!(seq.frames.is_empty());
         assert_eq!(frames.len(), sim.sequence.frames.len());
-        let streamed = process(&seq, &mut frames, &sim.map, &params, &engines, 0.0, "t").unwrap();
+        let streamed = process(
+            &seq,
+            &mut frames,
+            &sim.map,
+            None,
+            &params,
+            &engines,
+            0.0,
+            "t",
+        )
+        .unwrap();
         let loaded = maploc_formats::sequence::read_sequence(dir.path(), 1).unwrap();
         let in_memory = process(
             &loaded,
             &mut loaded.frames.as_slice(),
             &sim.map,
+            None,
             &params,
             &engines,
             0.0,
@@ -459,7 +479,17 @@ mod tests {
         let (seq, mut frames) = DiskFrames::open(dir.path(), 1).unwrap();
         let e = format!(
             "{:#}",
-            process(&seq, &mut frames, &sim.map, &params, &engines, 0.0, "t").unwrap_err()
+            process(
+                &seq,
+                &mut frames,
+                &sim.map,
+                None,
+                &params,
+                &engines,
+                0.0,
+                "t"
+            )
+            .unwrap_err()
         );
         assert!(e.contains(&bad.display().to_string()), "{e}");
     }
@@ -501,6 +531,7 @@ mod tests {
             &Sequence::default(),
             &mut [].as_slice(),
             &PointCloud::new(),
+            None,
             &LocalizerParams::default(),
             &EngineParams::default(),
             0.0,

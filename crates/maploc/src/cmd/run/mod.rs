@@ -11,7 +11,7 @@ use clap::Args;
 
 use maploc_devices::reconnect::{Backoff, Reconnecting, ThreadSleeper};
 use maploc_devices::{DepthSource, ImuSource};
-use maploc_fusion::real_engines::{build_localizer, EngineParams};
+use maploc_fusion::real_engines::{build_localizer_on, EngineParams};
 use maploc_geom::{PointCloud, Sequence};
 use maploc_link::{Address, OutputFrames, UdpLink};
 use maploc_rt::counters::Counters;
@@ -128,6 +128,8 @@ static STOP: AtomicBool = AtomicBool::new(false);
 struct Recording {
     seq: Sequence,
     map: PointCloud,
+    /// The map's file, where its stored index may be (none for the simulator's own map).
+    map_file: Option<PathBuf>,
     name: String,
 }
 
@@ -142,7 +144,8 @@ fn parse_target(s: &str) -> anyhow::Result<std::net::SocketAddr> {
         .with_context(|| format!("--mavlink {s}: the host has no address"))
 }
 
-fn load_map(path: &Path, cfg: &Config) -> anyhow::Result<PointCloud> {
+/// The map (`[map]` applied unless it is prepared) and its file.
+fn load_map(path: &Path, cfg: &Config) -> anyhow::Result<(PointCloud, PathBuf)> {
     let file = if path.is_dir() {
         path.join("map.pcd")
     } else {
@@ -151,11 +154,11 @@ fn load_map(path: &Path, cfg: &Config) -> anyhow::Result<PointCloud> {
     let raw = maploc_formats::pcd::read_pcd(&file)
         .with_context(|| format!("reading the map {}", file.display()))?;
     if crate::config::map::prepared_sidecar(&file)?.is_some() {
-        return Ok(raw);
+        return Ok((raw, file));
     }
     let mut out = PointCloud::new();
     maploc_cloud::FilterChain::new(cfg.map.chain.clone()).apply(&raw, &mut out);
-    Ok(out)
+    Ok((out, file))
 }
 
 fn recording(args: &RunArgs, cfg: &Config) -> anyhow::Result<Recording> {
@@ -166,10 +169,11 @@ fn recording(args: &RunArgs, cfg: &Config) -> anyhow::Result<Recording> {
         };
         let seq = maploc_formats::sequence::read_sequence(&dir, n)
             .with_context(|| format!("reading sequence {n} of {}", dir.display()))?;
-        let map = load_map(args.map.as_deref().unwrap_or(&dir), cfg)?;
+        let (map, map_file) = load_map(args.map.as_deref().unwrap_or(&dir), cfg)?;
         return Ok(Recording {
             seq,
             map,
+            map_file: Some(map_file),
             name: format!("sequence {n} of {}", dir.display()),
         });
     }
@@ -208,13 +212,17 @@ fn recording(args: &RunArgs, cfg: &Config) -> anyhow::Result<Recording> {
             sc.duration_s
         );
         let sim = maploc_sim::simulate(&sc).context("simulating the flight")?;
-        let map = match &args.map {
-            Some(p) => load_map(p, cfg)?,
-            None => sim.map,
+        let (map, map_file) = match &args.map {
+            Some(p) => {
+                let (map, file) = load_map(p, cfg)?;
+                (map, Some(file))
+            }
+            None => (sim.map, None),
         };
         return Ok(Recording {
             seq: sim.sequence,
             map,
+            map_file,
             name: "simulator".to_owned(),
         });
     }
@@ -292,7 +300,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let depth = depth_frames_of(&rec.seq).map_err(|e| anyhow::anyhow!("{}: {e}", rec.name))?;
     let frame_size = depth.first().map_or((640, 480), |f| (f.width, f.height));
-    let mut daemon = Daemon::start(&cfg, &params, &rec.seq, &rec.map, imu_rate_hz, frame_size)?;
+    let map = (&rec.map, rec.map_file.as_deref());
+    let mut daemon = Daemon::start(&cfg, &params, &rec.seq, map, imu_rate_hz, frame_size)?;
     let mut t0 = imu[0]
         .sample
         .t
@@ -351,7 +360,7 @@ impl Daemon {
         cfg: &Config,
         params: &maploc_fusion::LocalizerParams,
         seq: &Sequence,
-        map: &PointCloud,
+        (map, map_file): (&PointCloud, Option<&Path>),
         imu_rate_hz: f64,
         frame_size: (u32, u32),
     ) -> anyhow::Result<Daemon> {
@@ -359,13 +368,8 @@ impl Daemon {
             frame: cfg.frame.chain.clone(),
             ..EngineParams::default()
         };
-        let t_index = Instant::now();
-        let localizer = build_localizer(params, &engines, map, seq)?;
-        eprintln!(
-            "run: map of {} points indexed in {:.2} s",
-            map.len(),
-            t_index.elapsed().as_secs_f64()
-        );
+        let index = crate::map_store::index_map(map_file, map, &engines.map_index, "run")?;
+        let localizer = build_localizer_on(params, &engines, index, seq)?;
         let (imu_side, cloud_side) = localizer.into_halves();
         let gravity = imu_side.gravity_map();
         let north = cfg.mavlink.north_map.map(nalgebra::Vector3::from);
@@ -554,7 +558,7 @@ mod devices {
             .origin
             .as_deref()
             .context("--source devices needs --origin FILE (the start pose t_map_imu)")?;
-        let map = load_map(map_path, cfg)?;
+        let (map, map_file) = load_map(map_path, cfg)?;
         let mut origin = maploc_formats::sequence::read_origin(origin_path)
             .with_context(|| format!("reading the origin {}", origin_path.display()))?;
         let mut params = *params;
@@ -602,7 +606,7 @@ mod devices {
             cfg,
             params,
             &seq,
-            &map,
+            (&map, Some(&map_file)),
             imu_rate_hz,
             (mode.width, mode.height),
         )?;
