@@ -8,12 +8,13 @@
 //! file is ignored with one warning and the index is built as without it; nothing is
 //! written back (the map's folder may be read-only on the drone).
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
 use maploc_geom::PointCloud;
-use maploc_register::map_index::stored::StoredIndexError;
+use maploc_register::map_index::stored::{PointTree, StoredIndex, StoredIndexError};
 use maploc_register::{MapIndex, MapIndexParams};
 
 /// `<map>.index` beside `map`.
@@ -44,21 +45,35 @@ pub fn write_index(map: &Path, params: &MapIndexParams) -> anyhow::Result<(PathB
 /// without a file; a file that cannot be used gives one warning saying why.
 pub fn stored_index(map: &Path, cloud: &PointCloud, params: &MapIndexParams) -> Option<MapIndex> {
     let path = index_path(map);
-    let bytes = match std::fs::read(&path) {
-        Ok(b) => b,
+    let mut file = match std::fs::File::open(&path) {
+        Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
         Err(e) => {
             warn(&path, &format!("unreadable ({e})"));
             return None;
         }
     };
-    match MapIndex::decode(&bytes, cloud, params) {
-        Ok(index) => Some(index),
-        Err(e) => {
-            let why = match &e {
+    // The k-d tree is not stored: build it on another core while this one reads and checks
+    // the file (a third of the load time each, on a 1M-point map).
+    let (tree, decoded) = std::thread::scope(|s| {
+        let tree = s.spawn(|| PointTree::of(cloud));
+        let mut bytes = Vec::new();
+        let decoded = match file.read_to_end(&mut bytes) {
+            Ok(_) => StoredIndex::decode(&bytes, cloud, params).map_err(|e| match e {
                 StoredIndexError::NotAnIndex => "not a maploc map index".to_owned(),
                 other => other.to_string(),
-            };
+            }),
+            Err(e) => Err(format!("unreadable ({e})")),
+        };
+        (tree.join(), decoded)
+    });
+    match (tree, decoded) {
+        (Ok(tree), Ok(stored)) => Some(stored.with_tree(tree)),
+        (Err(_), Ok(_)) => {
+            warn(&path, "not used (building its k-d tree failed)");
+            None
+        }
+        (_, Err(why)) => {
             warn(&path, &why);
             None
         }

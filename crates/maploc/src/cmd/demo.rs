@@ -54,8 +54,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         let r = process(
             seq,
             &mut seq.frames.as_slice(),
-            &sim.map,
-            None,
+            (&sim.map, None),
             &params,
             &EngineParams::default(),
             0.0,

@@ -109,8 +109,7 @@ impl FrameSource for DiskFrames {
 pub fn process(
     seq: &Sequence,
     frames: &mut impl FrameSource<Error: std::fmt::Display>,
-    map: &PointCloud,
-    map_file: Option<&Path>,
+    (map, map_file): (&PointCloud, Option<&Path>),
     params: &LocalizerParams,
     engines: &EngineParams,
     latency_s: f64,
@@ -386,8 +385,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let r = process(
         &seq,
         &mut frames,
-        &map,
-        Some(&map_path),
+        (&map, Some(&map_path)),
         &params,
         &engines,
         args.latency_ms * 1e-3,
@@ -451,8 +449,7 @@ mod tests {
         let streamed = process(
             &seq,
             &mut frames,
-            &sim.map,
-            None,
+            (&sim.map, None),
             &params,
             &engines,
             0.0,
@@ -463,8 +460,7 @@ mod tests {
         let in_memory = process(
             &loaded,
             &mut loaded.frames.as_slice(),
-            &sim.map,
-            None,
+            (&sim.map, None),
             &params,
             &engines,
             0.0,
@@ -482,8 +478,7 @@ mod tests {
             process(
                 &seq,
                 &mut frames,
-                &sim.map,
-                None,
+                (&sim.map, None),
                 &params,
                 &engines,
                 0.0,
@@ -530,8 +525,7 @@ mod tests {
         let e = process(
             &Sequence::default(),
             &mut [].as_slice(),
-            &PointCloud::new(),
-            None,
+            (&PointCloud::new(), None),
             &LocalizerParams::default(),
             &EngineParams::default(),
             0.0,

@@ -8,7 +8,8 @@
 //! fingerprint), with the same parameters, by the same [`FORMAT`] of the build; a checksum
 //! over the payload catches a damaged file, and every stored index is range-checked, so bad
 //! bytes give an error, never a wrong answer or a panic. The k-d tree is rebuilt from the
-//! points (cheap next to the normals).
+//! points ([`PointTree`], about a third of a load; a caller can build it on another thread
+//! while [`StoredIndex::decode`] runs).
 //!
 //! Layout (little-endian): magic `MAPLOCIX`, format u32, the parameters (length-prefixed
 //! text), finite points u64, points fingerprint u64, dropped non-finite u64, normal stats
@@ -70,10 +71,29 @@ impl Hash {
     }
     #[inline]
     fn word(&mut self, w: u64) {
-        self.0 = (self.0.rotate_left(5) ^ w).wrapping_mul(0x51_7cc1_b727_220a_95);
+        self.0 = (self.0.rotate_left(5) ^ w).wrapping_mul(0x517c_c1b7_2722_0a95);
     }
     fn bytes(&mut self, b: &[u8]) {
-        let mut chunks = b.chunks_exact(8);
+        // Four independent lanes, folded at the end: one chain of multiplies would wait on
+        // each multiply's latency.
+        let mut lanes = [
+            Hash(self.0),
+            Hash(!self.0),
+            Hash(self.0 ^ 1),
+            Hash(self.0 ^ 2),
+        ];
+        let mut blocks = b.chunks_exact(32);
+        for c in &mut blocks {
+            for (lane, w) in lanes.iter_mut().zip(c.chunks_exact(8)) {
+                let mut x = [0u8; 8];
+                x.copy_from_slice(w);
+                lane.word(u64::from_le_bytes(x));
+            }
+        }
+        for lane in lanes {
+            self.word(lane.0);
+        }
+        let mut chunks = blocks.remainder().chunks_exact(8);
         for c in &mut chunks {
             let mut w = [0u8; 8];
             w.copy_from_slice(c);
@@ -161,6 +181,50 @@ impl MapIndex {
         map: &PointCloud,
         params: &MapIndexParams,
     ) -> Result<MapIndex, StoredIndexError> {
+        Ok(StoredIndex::decode(bytes, map, params)?.with_tree(PointTree::of(map)))
+    }
+}
+
+/// The k-d tree over a map's finite points: the part of the index that is rebuilt rather
+/// than stored. Built apart from [`StoredIndex::decode`] so a caller may build it on
+/// another thread meanwhile.
+pub struct PointTree {
+    fingerprint: u64,
+    tree: ImmutableKdTree<f32, 3>,
+}
+
+impl PointTree {
+    pub fn of(map: &PointCloud) -> PointTree {
+        let points = finite_points(map);
+        PointTree {
+            fingerprint: points_fingerprint(&points),
+            tree: ImmutableKdTree::new_from_slice(&points),
+        }
+    }
+}
+
+/// A decoded and checked index without its k-d tree, and its points' fingerprint.
+pub struct StoredIndex(MapIndex, u64);
+
+impl StoredIndex {
+    /// The index with `tree`, which must be [`PointTree::of`] the same map (it is rebuilt
+    /// here if it is not).
+    pub fn with_tree(self, tree: PointTree) -> MapIndex {
+        let mut index = self.0;
+        index.tree = if tree.fingerprint == self.1 {
+            tree.tree
+        } else {
+            ImmutableKdTree::new_from_slice(&index.points)
+        };
+        index
+    }
+
+    /// Checks and decodes what [`MapIndex::encode`] wrote (see the module docs).
+    pub fn decode(
+        bytes: &[u8],
+        map: &PointCloud,
+        params: &MapIndexParams,
+    ) -> Result<StoredIndex, StoredIndexError> {
         let stale = |m: String| Err(StoredIndexError::Stale(m));
         if bytes.len() < MAGIC.len() + 4 || &bytes[..MAGIC.len()] != MAGIC {
             return Err(StoredIndexError::NotAnIndex);
@@ -268,19 +332,22 @@ impl MapIndex {
         if r.pos != r.b.len() {
             return Err(StoredIndexError::Damaged("trailing bytes".into()));
         }
-        let tree = ImmutableKdTree::new_from_slice(&points);
-        Ok(MapIndex {
-            points,
-            normals,
-            normal_ok,
-            oriented,
-            partner,
-            tree,
-            grid,
-            graph,
-            stats,
-            dropped_non_finite,
-        })
+        Ok(StoredIndex(
+            MapIndex {
+                points,
+                normals,
+                normal_ok,
+                oriented,
+                partner,
+                // Replaced by `with_tree`.
+                tree: ImmutableKdTree::new_from_slice(&[]),
+                grid,
+                graph,
+                stats,
+                dropped_non_finite,
+            },
+            fingerprint,
+        ))
     }
 }
 
@@ -414,6 +481,21 @@ mod tests {
                 );
                 assert_eq!(built.normal(ja), loaded.normal(ja));
             }
+        }
+    }
+
+    #[test]
+    fn a_tree_of_another_map_is_not_used() {
+        let m = map();
+        let params = MapIndexParams::default();
+        let built = MapIndex::build(&m, &params).unwrap();
+        let bytes = built.encode(&params);
+        let mut other = m.clone();
+        other.points.truncate(100);
+        let stored = StoredIndex::decode(&bytes, &m, &params).unwrap();
+        let index = stored.with_tree(PointTree::of(&other));
+        for q in [[0.3f32, 0.2, 0.01], [1.0, 0.9, 0.75], [2.0, 2.0, 2.0]] {
+            assert_eq!(index.nearest_exact(&q), built.nearest_exact(&q));
         }
     }
 
