@@ -412,6 +412,12 @@ mod devices {
             given_rest: Vec::new(),
             traces: args.traces,
         };
+        if origin.is_none() {
+            eprintln!(
+                "record: warning: no --origin: replay needs the start pose, add origin.txt (3x4 \
+                 [R | t], t_map_imu) to the sequence by hand as the thesis did"
+            );
+        }
         // First, so that the trace holds the open and configuration handshake too.
         let mut recorder = start_recorder(args, params)?;
         let mut trace = recorder.trace.take();
