@@ -124,10 +124,13 @@ pub(crate) fn replay_ok(map_dir: &Path, what: &str) {
     );
 }
 
-/// Small and short: 80x60 frames, 2.5 s of flight after a 0.3 s rest segment.
+/// Small and short: 80x60 frames at 10 Hz (replaying them is most of the test's CPU), 2.5 s of
+/// flight after a 0.3 s rest segment.
 const SIM: &[&str] = &[
     "--source",
     "sim",
+    "--sim-rate",
+    "10",
     "--sim-duration",
     "2.5",
     "--sim-resolution",
@@ -229,7 +232,7 @@ fn a_finished_recording_counts_every_line_and_replays() {
         imu,
         "a finished recording counts every line"
     );
-    assert!(imu > 200 && frames > 20, "{imu} IMU, {frames} frames");
+    assert!(imu > 200 && frames > 8, "{imu} IMU, {frames} frames");
     replay_ok(tmp.path(), "finished");
     // A second recording into the same sequence is refused, naming the file.
     let again = maploc(&[&["record", d], SIM].concat());

@@ -88,6 +88,9 @@ pub struct RecordArgs {
     /// `sim` source: depth resolution.
     #[arg(long, value_name = "WxH", default_value = "640x480")]
     pub sim_resolution: String,
+    /// `sim` source: depth frame rate, Hz.
+    #[arg(long, default_value_t = 30.0)]
+    pub sim_rate: f64,
     /// `sim` source: spacing of the map's points, metres.
     #[arg(long, default_value_t = 0.02)]
     pub sim_map_spacing: f64,
@@ -152,6 +155,7 @@ fn sim_sequence(args: &RecordArgs) -> anyhow::Result<(Sequence, maploc_geom::Poi
         format!("--duration={}", args.sim_duration),
         format!("--resolution={}", args.sim_resolution),
         format!("--map-spacing={}", args.sim_map_spacing),
+        format!("--rate={}", args.sim_rate),
     ];
     let sim_args = <Sim as clap::Parser>::try_parse_from(argv)
         .context("the simulator's settings")?
