@@ -9,8 +9,10 @@
 //!   frame, so a writer that falls behind drops frames, never IMU samples before frames.
 //! - the writer thread ([`start`]): the first `rest_s` seconds of IMU go to the rest recording
 //!   (`imu_calibration.txt`, checked for motion); the sequence zero is the end of that segment;
-//!   then every entry goes to a [`SequenceRecorder`], synced every [`SYNC_EVERY`] and counted
-//!   in `parameters.txt` every [`PARAMETERS_EVERY`]. A write error (a full disk) stops the
+//!   then every entry goes to a [`SequenceRecorder`], synced every [`SYNC_EVERY`] (or
+//!   [`SYNC_SPAN_NS`] of data) and counted in `parameters.txt` every [`PARAMETERS_EVERY`] (or
+//!   when the synced data is [`COUNT_LAG_NS`] past the count): a kill loses under a second of
+//!   data even when the writer was starved of CPU. A write error (a full disk) stops the
 //!   recording with one log line; the taps then see the writer gone and stop offering, so the
 //!   sensor threads — and localization, and MAVLink — go on untouched.
 
@@ -36,6 +38,11 @@ pub const FRAME_BUFFERS: usize = 8;
 pub const SYNC_EVERY: Duration = Duration::from_millis(500);
 /// How often `parameters.txt` is rewritten (after every other sync).
 pub const PARAMETERS_EVERY: Duration = Duration::from_secs(1);
+/// Most data (newest stamp minus oldest) one sync writes, ns.
+pub const SYNC_SPAN_NS: i64 = 400_000_000;
+/// `parameters.txt` is also rewritten when the synced data is this far past its count, ns:
+/// with [`SYNC_SPAN_NS`] the files are never a second ahead of it.
+pub const COUNT_LAG_NS: i64 = 450_000_000;
 
 /// What to record and where.
 #[derive(Clone, Debug)]
@@ -305,6 +312,9 @@ pub fn start(
         first_imu: None,
         warnings: Vec::new(),
         log: Box::new(log),
+        span: None,
+        synced_upto: None,
+        counted_upto: None,
     };
     let trace = writer.params.traces.then(|| TraceTap {
         tx: trace_tx,
@@ -348,6 +358,11 @@ struct Writer {
     first_imu: Option<MonoTime>,
     warnings: Vec<String>,
     log: Box<dyn Fn(&str) + Send>,
+    /// Oldest and newest stamps appended since the last sync.
+    span: Option<(MonoTime, MonoTime)>,
+    /// Newest stamp synced, and newest counted in `parameters.txt`.
+    synced_upto: Option<MonoTime>,
+    counted_upto: Option<MonoTime>,
 }
 
 impl Writer {
@@ -418,13 +433,24 @@ impl Writer {
                     let _ = sel.ready_timeout(Duration::from_millis(50));
                 }
             }
-            if last_sync.elapsed() >= SYNC_EVERY {
+            // By the clock, and by the data too: a writer starved of CPU catches up in batches
+            // of at most SYNC_SPAN of data, so what the disk holds stays within a second of the
+            // count whatever the machine does.
+            let span = self.span.map_or(0, |(first, newest)| newest - first);
+            if last_sync.elapsed() >= SYNC_EVERY || span >= SYNC_SPAN_NS {
                 self.sync()?;
                 last_sync = Instant::now();
-                // Right after a sync, so the count covers everything on the disk: the files
-                // are ahead of it by at most the syncs until the next rewrite.
-                if last_params.elapsed() >= PARAMETERS_EVERY - SYNC_EVERY / 2 {
+                // Right after a sync, so the count covers everything on the disk.
+                let uncounted = match (self.synced_upto, self.counted_upto) {
+                    (Some(s), Some(c)) => s - c,
+                    (Some(_), None) => i64::MAX,
+                    _ => 0,
+                };
+                if last_params.elapsed() >= PARAMETERS_EVERY - SYNC_EVERY / 2
+                    || uncounted >= COUNT_LAG_NS
+                {
                     self.rec.write_parameters()?;
+                    self.counted_upto = self.synced_upto;
                     last_params = Instant::now();
                 }
             }
@@ -458,6 +484,9 @@ impl Writer {
 
     fn sync(&mut self) -> Result<(), SequenceError> {
         self.rec.sync()?;
+        if let Some((_, newest)) = self.span.take() {
+            self.synced_upto = Some(newest);
+        }
         self.publish();
         Ok(())
     }
@@ -486,7 +515,16 @@ impl Writer {
             self.rec.start(end);
             self.end_rest()?;
         }
-        self.rec.append_imu(&r)
+        self.rec.append_imu(&r)?;
+        self.appended(r.sample.t);
+        Ok(())
+    }
+
+    /// Widens the span of data waiting for the next sync.
+    fn appended(&mut self, t: MonoTime) {
+        let (first, newest) = self.span.get_or_insert((t, t));
+        *first = (*first).min(t);
+        *newest = (*newest).max(t);
     }
 
     /// Writes the rest recording (and warns when the rig moved during it).
@@ -532,7 +570,10 @@ impl Writer {
 
     fn on_frame(&mut self, mut f: DepthFrame) -> Result<(), SequenceError> {
         let r = match self.rec.zero() {
-            Some(zero) if f.t >= zero => self.rec.append_frame(&mut f),
+            Some(zero) if f.t >= zero => {
+                let t = f.t;
+                self.rec.append_frame(&mut f).map(|()| self.appended(t))
+            }
             _ => {
                 self.counters
                     .frames_before_start
