@@ -73,6 +73,10 @@ pub struct FrameLog {
     pub weakest_direction: Option<[f64; 6]>,
     /// 1-sigma of the fix along its weakest direction (metres, rotation scaled by 1 m).
     pub weakest_sigma: Option<f64>,
+    /// How far the registration moved from its initial guess (the prediction while
+    /// tracking): translation, metres, and rotation, degrees.
+    pub moved_m: Option<f64>,
+    pub moved_deg: Option<f64>,
     /// Wall time of prepare + register for this frame, ms.
     pub processing_ms: f64,
 }
@@ -198,6 +202,14 @@ impl FrameLog {
                 let w = nalgebra::Vector6::from_column_slice(&m.weakest_direction);
                 (w.transpose() * m.covariance * w)[(0, 0)].max(0.0).sqrt()
             }),
+            moved_m: r
+                .map(|r| (r.transform.translation.vector - c.initial.translation.vector).norm()),
+            moved_deg: r.map(|r| {
+                r.transform
+                    .rotation
+                    .angle_to(&c.initial.rotation)
+                    .to_degrees()
+            }),
             processing_ms: processing_ns as f64 * 1e-6,
         }
     }
@@ -219,6 +231,7 @@ mod tests {
                 covariance: Covariance6::identity(),
                 velocity_covariance_map: None,
                 state,
+                anchored: true,
                 quality: 1.0,
             }));
         r

@@ -34,6 +34,9 @@ pub enum MapCommand {
     /// (Re)write the index kept beside a map (MAP.index), which `run`, `replay` and
     /// `register` load instead of indexing at start; `prepare` and `build` write it too.
     Index(IndexArgs),
+    /// The map-registered reference of a sequence: each frame registered to the map from its
+    /// ground-truth pose (TUM), to score a localizer against the map it is given.
+    Reference(super::map_reference::ReferenceArgs),
 }
 
 #[derive(Args, Debug)]
@@ -47,6 +50,7 @@ pub fn run(cmd: MapCommand) -> anyhow::Result<()> {
         MapCommand::Prepare(args) => prepare(&args),
         MapCommand::Build(args) => super::map_build::run(&args),
         MapCommand::Index(args) => store_index(&args.map),
+        MapCommand::Reference(args) => super::map_reference::run(&args),
     }
 }
 

@@ -11,6 +11,7 @@ pub mod eval;
 pub mod import;
 pub mod map;
 pub mod map_build;
+pub mod map_reference;
 pub mod record;
 pub mod register;
 pub mod replay;
