@@ -7,9 +7,11 @@ use maploc_geom::cloud::is_finite;
 use maploc_geom::{CloudFrame, PointCloud, Pose};
 
 use crate::error::FusionError;
+use crate::fit_history::FitHistory;
 use crate::gate::QualityGate;
 use crate::measurement::measurement;
 use crate::params::{LocalizerParams, Mode};
+use crate::reanchor::RelativeNoise;
 use crate::registrar::{Effort, FrameFilter, Registrar, Registration};
 use crate::types::{Correction, PoseEstimate, RejectReason, TrackingState};
 
@@ -19,6 +21,16 @@ struct Start {
     yaw: f64,
     a: f64,
     b: f64,
+}
+
+/// An acquisition hypothesis waiting for the next frame: where the frame captured at `t` was
+/// found, and the IMU side's prediction then (the next prediction relative to it is the
+/// IMU's motion in between, right even while the absolute pose is lost).
+#[derive(Copy, Clone, Debug, PartialEq)]
+struct Pending {
+    t: maploc_geom::MonoTime,
+    hypothesis: Pose,
+    predicted: Pose,
 }
 
 /// The cloud half of the localizer, generic over the frame filter and registration engine.
@@ -35,6 +47,10 @@ pub struct CloudSide<F: FrameFilter, R: Registrar> {
     /// Next grid start while acquiring (walks the grid over successive frames).
     cursor: usize,
     ranked: Vec<(f64, Registration)>,
+    refined: Vec<Registration>,
+    pending: Option<Pending>,
+    /// What recent right (tracking) fits scored: the bound an acquired hypothesis must meet.
+    fits: FitHistory,
 }
 
 impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
@@ -84,6 +100,9 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             source: PointCloud::with_capacity(320 * 240),
             coarse: PointCloud::with_capacity(ra.coarse_points + 1),
             ranked: Vec::with_capacity(starts.len()),
+            refined: Vec::with_capacity(ra.refine_best.max(1)),
+            pending: None,
+            fits: FitHistory::default(),
             cursor: 0,
             starts,
         })
@@ -125,11 +144,14 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         raw
     }
 
+    /// Search instead of track: LOST, the origin not confirmed by a fix yet, or a prediction
+    /// too uncertain to start one registration from.
     fn wants_acquisition(&self, predicted: &PoseEstimate) -> bool {
         let ra = &self.params.reacquire;
         self.params.mode == Mode::Eskf
             && ra.enabled
             && (predicted.state == TrackingState::Lost
+                || !predicted.anchored
                 || predicted.sigma_position() > ra.trigger_sigma_position
                 || predicted.sigma_rotation() > ra.trigger_sigma_rotation)
     }
@@ -144,11 +166,19 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 max_inlier_rmse: f64::INFINITY,
             },
             (Mode::Eskf, false) => QualityGate::tracking(g),
-            (Mode::Eskf, true) => QualityGate {
-                min_correspondences: g.min_correspondences,
-                min_inlier_ratio: self.params.reacquire.min_inlier_ratio,
-                max_inlier_rmse: self.params.reacquire.max_inlier_rmse,
-            },
+            (Mode::Eskf, true) => {
+                let ra = &self.params.reacquire;
+                let (mut ratio, mut rmse) = (ra.min_inlier_ratio, ra.max_inlier_rmse);
+                if let Some(b) = self.fits.bounds() {
+                    ratio = ratio.max(b.min_inlier_ratio);
+                    rmse = rmse.min(b.max_inlier_rmse);
+                }
+                QualityGate {
+                    min_correspondences: g.min_correspondences,
+                    min_inlier_ratio: ratio,
+                    max_inlier_rmse: rmse,
+                }
+            }
         }
     }
 
@@ -194,31 +224,139 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             });
             return c;
         }
-        let reg = if acquisition {
-            self.acquire(&predicted.t_map_imu, &mut c.starts)
-        } else {
+        if !acquisition {
+            self.pending = None;
             self.cursor = 0;
-            c.starts = 1;
-            self.registrar
-                .align(&self.source, &predicted.t_map_imu, Effort::Full)
-                .ok()
+            return self.track(c, predicted);
+        }
+        // Acquisition. While LOST, a hypothesis resets the pose, so it must be confirmed by
+        // the next frame first; otherwise (the origin not confirmed yet, or a prediction too
+        // uncertain) the best hypothesis goes to the IMU side's innovation gate like any fix,
+        // where refused ones that agree re-anchor (`reanchor`).
+        let lost = predicted.state == TrackingState::Lost;
+        if !lost {
+            // Searching around a prediction that is not lost: the nearest starts first,
+            // every frame (the grid is walked over frames only while LOST).
+            self.pending = None;
+            self.cursor = 0;
+        }
+        if let Some(p) = self.pending.take() {
+            if let Some(reg) = self.confirm(&p, t_capture, predicted) {
+                c.starts = 1;
+                c.registration = Some(reg);
+                c.measurement = Some(self.measure(&reg));
+                return c;
+            }
+        }
+        let Some((best, runner_up)) = self.acquire(&predicted.t_map_imu, &mut c.starts) else {
+            c.rejected = Some(RejectReason::RegistrationFailed);
+            return c;
         };
-        let Some(reg) = reg else {
+        c.registration = Some(best);
+        if let Err(r) = self.quality_gate(true).check(&best) {
+            c.rejected = Some(r);
+            return c;
+        }
+        if let Some(ru) = runner_up {
+            let ratio = (1.0 - best.inlier_ratio).max(1e-3) / (1.0 - ru.inlier_ratio).max(1e-3);
+            if ratio > self.params.reacquire.max_ambiguity {
+                if !lost {
+                    // Nothing clearly better than elsewhere (a corridor along its axis, a
+                    // symmetric room): the prediction stands, tracked from as usual.
+                    return self.track(c, predicted);
+                }
+                c.rejected = Some(RejectReason::Ambiguous { ratio });
+                return c;
+            }
+        }
+        if !lost {
+            c.measurement = Some(self.measure(&best));
+            return c;
+        }
+        self.pending = Some(Pending {
+            t: t_capture,
+            hypothesis: best.transform,
+            predicted: predicted.t_map_imu,
+        });
+        c.rejected = Some(RejectReason::Unconfirmed);
+        c
+    }
+
+    /// One registration from the prediction, through the tracking gates.
+    fn track(&mut self, mut c: Correction, predicted: &PoseEstimate) -> Correction {
+        c.starts += 1;
+        c.registration = None;
+        let Ok(reg) = self
+            .registrar
+            .align(&self.source, &predicted.t_map_imu, Effort::Full)
+        else {
             c.rejected = Some(RejectReason::RegistrationFailed);
             return c;
         };
         c.registration = Some(reg);
-        match self.quality_gate(acquisition).check(&reg) {
-            Ok(()) => c.measurement = Some(measurement(&reg, &self.params.measurement)),
+        match self.quality_gate(false).check(&reg) {
+            Ok(()) => {
+                if predicted.anchored && predicted.state == TrackingState::Tracking {
+                    self.fits.push(reg.inlier_ratio, reg.inlier_rmse);
+                }
+                c.measurement = Some(self.measure(&reg))
+            }
             Err(r) => c.rejected = Some(r),
         }
         c
     }
 
+    fn measure(&self, reg: &Registration) -> crate::types::Measurement {
+        measurement(reg, &self.params.measurement)
+    }
+
+    /// The pending hypothesis moved by the IMU's motion since, registered again: confirmed
+    /// when the frame lands where that motion says (chi-square of the fix against the moved
+    /// hypothesis, with the fix's covariance and the motion's own uncertainty over the
+    /// interval) and passes the gates.
+    fn confirm(
+        &mut self,
+        p: &Pending,
+        t_capture: maploc_geom::MonoTime,
+        predicted: &PoseEstimate,
+    ) -> Option<Registration> {
+        let guess = p.hypothesis * (p.predicted.inverse() * predicted.t_map_imu);
+        let reg = self
+            .registrar
+            .align(&self.source, &guess, Effort::Full)
+            .ok()?;
+        self.quality_gate(true).check(&reg).ok()?;
+        let m = self.measure(&reg);
+        if m.degenerate_dims > 0 {
+            return None;
+        }
+        let e = &self.params.eskf;
+        let velocity = predicted
+            .velocity_covariance_map
+            .map(|v| v.symmetric_eigenvalues().max().max(0.0))
+            .unwrap_or(e.initial_sigma_velocity.powi(2));
+        let noise = RelativeNoise {
+            rotation_per_s: e.model_error_rotation.powi(2) + e.gyro_noise_density.powi(2),
+            position_per_s: e.model_error_position.powi(2),
+            velocity,
+        };
+        let dt = t_capture.secs_since(p.t).abs();
+        let s = m.covariance + noise.covariance(dt);
+        let z = maploc_geom::pose::right_difference(&guess, &reg.transform);
+        let gate = crate::chi2::chi2_quantile(6, self.params.gate.innovation_probability)?;
+        let nis = (z.transpose() * s.try_inverse()? * z)[(0, 0)];
+        (nis <= gate).then_some(reg)
+    }
+
     /// Multi-start: coarse registrations from a yaw x translation grid around the prediction
-    /// on a subsampled source, the best few refined at full effort; the best refined result
-    /// (highest inlier ratio, then lowest residual) is returned.
-    fn acquire(&mut self, predicted: &Pose, starts_tried: &mut u32) -> Option<Registration> {
+    /// on a subsampled source, the best few distinct ones refined at full effort; returns the
+    /// best refined result (highest inlier ratio, then lowest residual) and the best one that
+    /// is a different hypothesis, if any.
+    fn acquire(
+        &mut self,
+        predicted: &Pose,
+        starts_tried: &mut u32,
+    ) -> Option<(Registration, Option<Registration>)> {
         let ra = self.params.reacquire;
         let step = (self.source.len() / ra.coarse_points.max(1)).max(1);
         self.coarse.clear();
@@ -252,17 +390,51 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         }
         self.cursor = (self.cursor + take) % n.max(1);
         self.ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let mut best: Option<(f64, Registration)> = None;
-        for i in 0..self.ranked.len().min(ra.refine_best.max(1)) {
+        // Refine the best coarse results that are different hypotheses (starts that settled
+        // on the same pose are one), so the runner-up is a real alternative.
+        let distinct = self.params.reacquire.distinct_m;
+        self.refined.clear();
+        let mut chosen = 0;
+        for i in 0..self.ranked.len() {
+            if chosen == ra.refine_best.max(1) {
+                break;
+            }
             let guess = self.ranked[i].1.transform;
+            if self.ranked[..i]
+                .iter()
+                .filter(|(s, _)| s.is_finite())
+                .any(|(_, r)| !distinct_poses(&r.transform, &guess, distinct))
+            {
+                // The same hypothesis as one refined already: marked so it is not compared
+                // with again.
+                self.ranked[i].0 = f64::NAN;
+                continue;
+            }
+            chosen += 1;
             if let Ok(r) = self.registrar.align(&self.source, &guess, Effort::Refine) {
-                if r.converged && best.as_ref().is_none_or(|b| score(&r) > b.0) {
-                    best = Some((score(&r), r));
+                if r.converged {
+                    self.refined.push(r);
                 }
             }
         }
-        best.map(|b| b.1)
+        let best = *self
+            .refined
+            .iter()
+            .max_by(|a, b| score(a).total_cmp(&score(b)))?;
+        let runner_up = self
+            .refined
+            .iter()
+            .filter(|r| distinct_poses(&r.transform, &best.transform, distinct))
+            .max_by(|a, b| score(a).total_cmp(&score(b)))
+            .copied();
+        Some((best, runner_up))
     }
+}
+
+/// Two hypotheses are different when they are `distinct_m` apart, rotation counted at 1 m.
+fn distinct_poses(a: &Pose, b: &Pose, distinct_m: f64) -> bool {
+    let (t, r) = maploc_geom::pose::pose_distance(a, b);
+    t + r > distinct_m
 }
 
 /// Higher is better: inlier ratio, with the inlier RMSE (metres, so a few hundredths at most)

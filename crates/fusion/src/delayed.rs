@@ -34,6 +34,10 @@ impl DelayedEskf {
         &self.model
     }
 
+    pub fn model_mut(&mut self) -> &mut Model {
+        &mut self.model
+    }
+
     /// The state at the latest sample or correction.
     pub fn current(&self) -> &Filter {
         &self.f

@@ -20,6 +20,17 @@ pub enum FusionError {
     FilterSize(usize),
     #[error("localizer.eskf.{name} = {value} must be positive")]
     NotPositive { name: &'static str, value: f64 },
+    #[error("localizer.eskf.{name} = {value} must be zero or positive")]
+    Negative { name: &'static str, value: f64 },
+    #[error(
+        "localizer.gate.reanchor_after = {reanchor_after} must be 0 (never) or 2..={max} and \
+         below lost_after_rejections = {lost_after_rejections}",
+        max = crate::reanchor::MAX_RUN
+    )]
+    ReanchorAfter {
+        reanchor_after: u32,
+        lost_after_rejections: u32,
+    },
     #[error("localizer.eskf.history_len = {0} must be at least 8")]
     HistoryTooShort(usize),
     #[error("localizer.gate.innovation_probability = {0} must be 0.95, 0.99 or 0.999")]

@@ -88,6 +88,11 @@ pub struct Model {
     sg2: f64,
     sba2: f64,
     sbg2: f64,
+    /// Unmodelled pose error rates: position (m^2/s) and rotation (rad^2/s).
+    sp2: f64,
+    sr2: f64,
+    /// Factor on `sp2` and `sr2` (see `model_error`).
+    model_error_scale: f64,
 }
 
 impl Model {
@@ -98,7 +103,15 @@ impl Model {
             sg2: p.gyro_noise_density.powi(2),
             sba2: p.accel_bias_random_walk.powi(2),
             sbg2: p.gyro_bias_random_walk.powi(2),
+            sp2: p.model_error_position.powi(2),
+            sr2: p.model_error_rotation.powi(2),
+            model_error_scale: 1.0,
         }
+    }
+
+    /// Scales the model-error rates (a factor learnt from the innovations).
+    pub fn set_model_error_scale(&mut self, scale: f64) {
+        self.model_error_scale = scale;
     }
 
     /// Propagates nominal state and covariance to time `t` with one measurement held constant
@@ -131,7 +144,8 @@ impl Model {
         };
         let mut pn = propagate_covariance(&f.p, &blocks);
         for i in 0..3 {
-            pn[(ROT + i, ROT + i)] += self.sg2 * dt;
+            pn[(ROT + i, ROT + i)] += (self.sg2 + self.sr2 * self.model_error_scale) * dt;
+            pn[(POS + i, POS + i)] += self.sp2 * self.model_error_scale * dt;
             pn[(VEL + i, VEL + i)] += self.sa2 * dt;
             pn[(BA + i, BA + i)] += self.sba2 * dt;
             pn[(BG + i, BG + i)] += self.sbg2 * dt;

@@ -18,7 +18,10 @@ use crate::delayed::DelayedEskf;
 use crate::error::FusionError;
 use crate::eskf::{self, Filter, Model};
 use crate::init::{eskf_start, gravity_in_map, thesis_covariance, Init};
+use crate::measurement::tilt_floor;
+use crate::model_error::ModelErrorMatching;
 use crate::params::{LocalizerParams, Mode};
+use crate::reanchor::{Refused, RefusedRun, RelativeNoise};
 use crate::thesis::ThesisEstimator;
 use crate::tracking::StateMachine;
 use crate::types::{Correction, FixOutcome, PoseEstimate, RejectReason, TrackingState, Verdict};
@@ -29,6 +32,8 @@ pub struct FixStats {
     pub accepted: u64,
     pub accepted_partial: u64,
     pub reacquired: u64,
+    /// Pose resets to a run of refused fixes that agreed (see `reanchor`).
+    pub reanchored: u64,
     pub rejected: u64,
     /// Rejections per reason key (see `RejectReason::key`).
     pub rejected_by_reason: std::collections::BTreeMap<&'static str, u64>,
@@ -49,9 +54,13 @@ pub struct ImuSide {
     /// Thesis mode's constant pose covariance.
     thesis_cov: Covariance6,
     matching: CovarianceMatching,
+    /// The model-error factor learnt from the innovations.
+    model_error: ModelErrorMatching,
     tracking: StateMachine,
     /// The newest sample's stamp: a sample not after it is skipped.
     latest: Option<MonoTime>,
+    /// Well-constrained fixes the innovation gate refused in a row.
+    refused: RefusedRun,
     stats: FixStats,
 }
 
@@ -78,8 +87,10 @@ impl ImuSide {
             est,
             thesis_cov: thesis_covariance(params),
             matching: CovarianceMatching::new(&params.measurement),
+            model_error: ModelErrorMatching::new(),
             tracking: StateMachine::new(&params.gate),
             latest: None,
+            refused: RefusedRun::default(),
             stats: FixStats::default(),
         })
     }
@@ -106,6 +117,11 @@ impl ImuSide {
 
     pub fn mode(&self) -> Mode {
         self.params.mode
+    }
+
+    /// The learnt factor on the model-error rates (see `model_error`).
+    pub fn model_error_scale(&self) -> f64 {
+        self.model_error.scale()
     }
 
     /// The learnt fix-covariance scale (1 when `measurement.adaptive` is off).
@@ -189,6 +205,7 @@ impl ImuSide {
             covariance,
             velocity_covariance_map,
             state,
+            anchored: self.tracking.last_accept().is_some(),
             quality: 0.0,
         };
         e.quality = match state {
@@ -210,6 +227,9 @@ impl ImuSide {
     /// it and moves the state machine.
     pub fn apply_correction(&mut self, c: &Correction) -> FixOutcome {
         let verdict = self.decide(c);
+        if !matches!(verdict, Verdict::Rejected(RejectReason::Innovation { .. })) {
+            self.refused.clear();
+        }
         match verdict {
             Verdict::Rejected(reason) => {
                 self.stats.rejected += 1;
@@ -220,7 +240,7 @@ impl ImuSide {
                     .or_insert(0) += 1;
                 self.tracking.on_rejection();
             }
-            Verdict::Accepted { .. } | Verdict::Reacquired => {
+            Verdict::Accepted { .. } | Verdict::Reacquired | Verdict::Reanchored => {
                 self.tracking.on_accept(c.t_capture, false)
             }
             Verdict::AcceptedPartial { .. } => self.tracking.on_accept(c.t_capture, true),
@@ -249,7 +269,13 @@ impl ImuSide {
             return Verdict::Rejected(RejectReason::Stale);
         }
         let lost = self.tracking.state() == TrackingState::Lost;
-        let r_meas = m.covariance * self.matching.scale();
+        let r_meas = m.covariance * self.matching.scale()
+            + tilt_floor(
+                &m.t_map_imu,
+                &-self.gravity_map.normalize(),
+                &self.params.measurement,
+                self.model_error.scale(),
+            );
         let e = match &mut self.est {
             Estimator::Thesis(th) => {
                 th.apply_fix(c.t_capture, &m.t_map_imu);
@@ -268,22 +294,45 @@ impl ImuSide {
         } else {
             (*e.current(), None)
         };
+        let Some(inn) = eskf::innovation(&f, &m.t_map_imu, &r_meas) else {
+            return Verdict::Rejected(RejectReason::RegistrationFailed);
+        };
+        // A confirmed acquisition resets the pose when LOST. Otherwise an acquired fix is an
+        // ordinary one: before the first fix the gate checks it against the origin's stated
+        // covariance, and a start far outside it is refused until the refused fixes agree
+        // (re-anchoring), so no poor fit near a wrong origin is taken for it.
         let verdict = if c.acquisition && lost {
             eskf::reset_pose(&mut f, &m.t_map_imu, &r_meas, 0.5);
             self.stats.reacquired += 1;
             Verdict::Reacquired
         } else {
-            let Some(inn) = eskf::innovation(&f, &m.t_map_imu, &r_meas) else {
-                return Verdict::Rejected(RejectReason::RegistrationFailed);
-            };
             let dof = 6usize.saturating_sub(m.degenerate_dims as usize);
             let gate = chi2_quantile(dof.max(1), self.params.gate.innovation_probability)
                 .unwrap_or(f64::INFINITY);
             if dof == 0 {
                 return Verdict::Rejected(RejectReason::RegistrationFailed);
             }
+            self.model_error.learn(inn.nis, dof, gate);
+            e.model_mut()
+                .set_model_error_scale(self.model_error.scale());
             if inn.nis > gate {
-                return Verdict::Rejected(RejectReason::Innovation { nis: inn.nis, gate });
+                let refused = Refused {
+                    t: c.t_capture,
+                    offset: inn.z,
+                    covariance: r_meas,
+                };
+                if m.degenerate_dims > 0
+                    || !run_agrees(&mut self.refused, refused, &self.params, &f)
+                {
+                    return Verdict::Rejected(RejectReason::Innovation { nis: inn.nis, gate });
+                }
+                eskf::reset_pose(&mut f, &m.t_map_imu, &r_meas, 0.0);
+                self.stats.reanchored += 1;
+                match k {
+                    Some(k) => e.replay_from(f, k),
+                    None => e.replace_current(f),
+                }
+                return Verdict::Reanchored;
             }
             if !eskf::correct(e.model(), &mut f, &inn, &r_meas) {
                 return Verdict::Rejected(RejectReason::RegistrationFailed);
@@ -306,6 +355,24 @@ impl ImuSide {
         }
         verdict
     }
+}
+
+/// Adds a refused well-constrained fix to the run and says whether the run now agrees enough
+/// to re-anchor; `f`: the filter at the fix's capture time (its velocity uncertainty).
+fn run_agrees(run: &mut RefusedRun, refused: Refused, p: &LocalizerParams, f: &Filter) -> bool {
+    run.push(refused);
+    let e = &p.eskf;
+    let v = f.p.fixed_view::<3, 3>(eskf::VEL, eskf::VEL).into_owned();
+    let noise = RelativeNoise {
+        rotation_per_s: e.model_error_rotation.powi(2) + e.gyro_noise_density.powi(2),
+        position_per_s: e.model_error_position.powi(2),
+        velocity: v.symmetric_eigenvalues().max().max(0.0),
+    };
+    run.agrees(
+        p.gate.reanchor_after as usize,
+        p.gate.innovation_probability,
+        &noise,
+    )
 }
 
 /// Position 1-sigma of a filter state (square root of the largest eigenvalue), metres.

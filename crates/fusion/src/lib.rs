@@ -10,7 +10,8 @@
 //!   ESKF of [`eskf`] with its history in [`delayed`], or the dead reckoning of [`thesis`]) and
 //!   the [`tracking`] state machine; per correction the innovation gate ([`chi2`]) with the
 //!   fix covariance of [`covariance_matching`], the correction at capture time ([`delayed`]),
-//!   and the state machine again.
+//!   re-anchoring on a run of refused fixes that agree ([`reanchor`]), and the state machine
+//!   again.
 //! - [`driver`]: the order of events ([`driver::events`], shared with threaded runners) and the
 //!   single-threaded runner that replay, demo and the tests use.
 //!
@@ -30,6 +31,7 @@ pub mod types;
 
 // The cloud half.
 pub mod cloud_side;
+pub mod fit_history;
 pub mod gate;
 pub mod measurement;
 pub mod registrar;
@@ -41,6 +43,8 @@ pub mod delayed;
 pub mod eskf;
 pub mod imu_side;
 pub mod init;
+pub mod model_error;
+pub mod reanchor;
 pub mod thesis;
 pub mod tracking;
 

@@ -9,7 +9,7 @@
 //! variance so the fix does not act along them (and the state reports DEGRADED).
 //! The others get `inflation / eigenvalue`, and a floor is added to every direction.
 
-use nalgebra::{Matrix6, SymmetricEigen};
+use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3};
 
 use maploc_geom::Covariance6;
 
@@ -70,6 +70,35 @@ pub fn measurement(r: &Registration, p: &MeasurementParams) -> Measurement {
     }
 }
 
+/// The extra rotation variance of a fix about the horizontal axes (tilt), in the fix's IMU
+/// axes (the right perturbation), for `floor_sigma_tilt` above the rotation floor, scaled by
+/// `model_error_scale` (the learnt factor of `model_error`).
+///
+/// A map made on another visit is level only to a degree or two locally (fused maps warp),
+/// while the accelerometer knows true gravity: a filter that takes the map's local tilt as
+/// the truth turns it into a horizontal acceleration error (2 deg = 0.34 m/s^2) and its
+/// prediction runs away. How much of that a map has is learnt with the rest of the model
+/// error: on a map without it the fixes keep their full say in the tilt.
+pub fn tilt_floor(
+    fix: &maploc_geom::Pose,
+    up_map: &Vector3<f64>,
+    p: &MeasurementParams,
+    model_error_scale: f64,
+) -> Covariance6 {
+    let up = fix.rotation.inverse() * up_map;
+    let up = if up.norm() > 0.0 {
+        up.normalize()
+    } else {
+        Vector3::z()
+    };
+    let horizontal = Matrix3::identity() - up * up.transpose();
+    let extra = (p.floor_sigma_tilt.powi(2) - p.floor_sigma_rotation.powi(2)).max(0.0);
+    let mut c = Covariance6::zeros();
+    c.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(horizontal * (extra * model_error_scale)));
+    c
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -98,6 +127,31 @@ mod tests {
         assert!((m.covariance[(4, 4)] - want_t).abs() < 1e-12);
         let want_r = p.covariance_inflation / 1e6 + p.floor_sigma_rotation.powi(2);
         assert!((m.covariance[(0, 0)] - want_r).abs() < 1e-12);
+        assert!((m.covariance[(2, 2)] - want_r).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_tilt_floor_follows_gravity_in_the_fix_axes() {
+        // The IMU rolled 90 deg about x: MAP up is along the IMU's y axis, so rotation about
+        // IMU y is yaw and about x and z is tilt.
+        let p = MeasurementParams::default();
+        let fix = Pose::from_parts(
+            Vector3::zeros().into(),
+            nalgebra::UnitQuaternion::from_axis_angle(
+                &Vector3::x_axis(),
+                std::f64::consts::FRAC_PI_2,
+            ),
+        );
+        let m = tilt_floor(&fix, &Vector3::z(), &p, 1.0);
+        let tilt = p.floor_sigma_tilt.powi(2) - p.floor_sigma_rotation.powi(2);
+        assert!((m[(0, 0)] - tilt).abs() < 1e-12);
+        assert!(m[(1, 1)].abs() < 1e-12);
+        assert!((m[(2, 2)] - tilt).abs() < 1e-12);
+        assert!(m[(0, 1)].abs() < 1e-12 && m[(1, 2)].abs() < 1e-12);
+        // Half the model-error factor, half the extra variance; nothing on translation.
+        let half = tilt_floor(&fix, &Vector3::z(), &p, 0.5);
+        assert!((half[(0, 0)] - 0.5 * tilt).abs() < 1e-12);
+        assert!(half.fixed_view::<3, 3>(3, 3).norm() == 0.0);
     }
 
     #[test]

@@ -43,10 +43,21 @@ pub struct EskfParams {
     pub accel_bias_random_walk: f64,
     /// Gyroscope bias random walk, rad/s^2/sqrt(Hz).
     pub gyro_bias_random_walk: f64,
+    /// What the IMU model lacks, as pose random walks: position (m/sqrt(s)) and rotation
+    /// (rad/sqrt(s)). A fix is registered to a map made on another visit (offset by a few cm,
+    /// warped, ghosted) and the IMU has scale, misalignment and bias drift the white-noise
+    /// model above does not have: integrated motion and map-registered fixes then disagree
+    /// by about a centimetre and half a degree per second, and a filter that does not expect
+    /// it refuses right fixes as outliers.
+    pub model_error_position: f64,
+    pub model_error_rotation: f64,
     /// Initial 1-sigma of the origin pose: rotation (rad) and position (m).
     pub initial_sigma_rotation: f64,
     pub initial_sigma_position: f64,
-    /// Initial 1-sigma velocity (m/s) and biases (m/s^2, rad/s).
+    /// Initial 1-sigma velocity (m/s) and biases (m/s^2, rad/s). The velocity's is wide: a
+    /// rig may already move when the localizer starts (a restart in flight without state, a
+    /// recording cut from a flight), and the first two fixes pin it either way; a rig known
+    /// to be at rest may set it small.
     pub initial_sigma_velocity: f64,
     pub initial_sigma_accel_bias: f64,
     pub initial_sigma_gyro_bias: f64,
@@ -75,9 +86,11 @@ impl Default for EskfParams {
             gyro_noise_density: 2.0e-4,
             accel_bias_random_walk: 1.0e-4,
             gyro_bias_random_walk: 1.0e-5,
+            model_error_position: 0.01,
+            model_error_rotation: 0.5f64.to_radians(),
             initial_sigma_rotation: 5f64.to_radians(),
             initial_sigma_position: 0.10,
-            initial_sigma_velocity: 0.05,
+            initial_sigma_velocity: 0.5,
             initial_sigma_accel_bias: 0.05,
             initial_sigma_gyro_bias: 2.0e-3,
             gravity_magnitude: STANDARD_GRAVITY,
@@ -127,6 +140,11 @@ pub struct MeasurementParams {
     /// Floor 1-sigma added to every fix: rotation (rad) and translation (m).
     pub floor_sigma_rotation: f64,
     pub floor_sigma_translation: f64,
+    /// Floor 1-sigma of a fix's tilt (rotation about the horizontal axes), rad, on a map
+    /// whose fixes disagree with the IMU as much as `eskf.model_error_*` allow; the rotation
+    /// floor above is then the one about gravity. Scaled with the model-error factor learnt
+    /// from the innovations (see `measurement::tilt_floor` and `model_error`).
+    pub floor_sigma_tilt: f64,
     /// A direction is degenerate when the geometry is weak along it relative to its
     /// strongest direction (information ratio above `degenerate_condition`, rotation scaled
     /// by `degeneracy_lever_m` into metres) AND its 1-sigma after inflation exceeds
@@ -159,6 +177,7 @@ impl Default for MeasurementParams {
             covariance_inflation: 3.0,
             floor_sigma_rotation: 0.175f64.to_radians(),
             floor_sigma_translation: 0.0015,
+            floor_sigma_tilt: 3f64.to_radians(),
             degenerate_condition: 4.0e3,
             degenerate_sigma_m: 0.003,
             degeneracy_lever_m: 1.0,
@@ -186,6 +205,10 @@ pub struct GateParams {
     pub innovation_probability: f64,
     /// Consecutive rejected fixes after which the state is LOST.
     pub lost_after_rejections: u32,
+    /// Re-anchor after this many consecutive well-constrained fixes the innovation gate
+    /// refused that agree with each other (see `reanchor`); 0 never re-anchors. Below
+    /// `lost_after_rejections`, or the state is LOST first.
+    pub reanchor_after: u32,
     /// Seconds without an accepted fix after which the state is DEGRADED / LOST.
     pub degraded_after_s: f64,
     pub lost_after_s: f64,
@@ -202,6 +225,7 @@ impl Default for GateParams {
             max_inlier_rmse: 0.05,
             innovation_probability: 0.999,
             lost_after_rejections: 5,
+            reanchor_after: 3,
             degraded_after_s: 0.3,
             lost_after_s: 1.0,
             lost_sigma_position: 0.5,
@@ -229,13 +253,24 @@ pub struct ReacquireParams {
     /// Source points used by the coarse stage, and how many coarse winners are refined.
     pub coarse_points: usize,
     pub refine_best: usize,
-    /// Stricter gates for an acquired fix.
+    /// Absolute floors for an acquired fix (the tracking gate's by default). Acquisition
+    /// decides relatively: the best hypothesis against the runner-up (`max_ambiguity`), then
+    /// the next frame must land where the IMU's motion since says. A right pose keeps 99 %
+    /// of a frame on a simulated room but 45-90 % on real depth against a map made from
+    /// other frames, so no absolute bound separates right from wrong on both.
     pub min_inlier_ratio: f64,
     pub max_inlier_rmse: f64,
+    /// Largest ratio of outlier fractions, best / runner-up, for the best to count as
+    /// clearly better (1 - inlier ratio: 0.7 means the best has at most 70 % of the
+    /// runner-up's unmatched points).
+    pub max_ambiguity: f64,
+    /// Hypotheses closer than this (translation + rotation at 1 m, metres) are the same one.
+    pub distinct_m: f64,
 }
 
 impl Default for ReacquireParams {
     fn default() -> Self {
+        let tracking = GateParams::default();
         ReacquireParams {
             enabled: true,
             trigger_sigma_position: 0.2,
@@ -247,11 +282,10 @@ impl Default for ReacquireParams {
             max_starts_per_frame: 100,
             coarse_points: 400,
             refine_best: 3,
-            // A true pose keeps >= 0.99 of an edge-filtered frame within the final gate on
-            // the simulator's room; wrong ones that settle (a board spacing off, a mirrored
-            // room half) 0.88-0.94.
-            min_inlier_ratio: 0.97,
-            max_inlier_rmse: 0.015,
+            min_inlier_ratio: tracking.min_inlier_ratio,
+            max_inlier_rmse: tracking.max_inlier_rmse,
+            max_ambiguity: 0.7,
+            distinct_m: 0.1,
         }
     }
 }
@@ -296,8 +330,26 @@ impl LocalizerParams {
                 return Err(FusionError::NotPositive { name, value: v });
             }
         }
+        for (name, v) in [
+            ("model_error_position", e.model_error_position),
+            ("model_error_rotation", e.model_error_rotation),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(FusionError::Negative { name, value: v });
+            }
+        }
         if e.history_len < 8 {
             return Err(FusionError::HistoryTooShort(e.history_len));
+        }
+        let g = &self.gate;
+        if g.reanchor_after == 1
+            || (g.reanchor_after > 0 && g.reanchor_after >= g.lost_after_rejections)
+            || g.reanchor_after as usize > crate::reanchor::MAX_RUN
+        {
+            return Err(FusionError::ReanchorAfter {
+                reanchor_after: g.reanchor_after,
+                lost_after_rejections: g.lost_after_rejections,
+            });
         }
         if crate::chi2::chi2_quantile(6, self.gate.innovation_probability).is_none() {
             return Err(FusionError::InnovationProbability(
@@ -342,6 +394,21 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("localizer.gate.innovation_probability"));
+        let mut p = LocalizerParams::default();
+        p.gate.reanchor_after = 5;
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("localizer.gate.reanchor_after = 5"));
+        p.gate.reanchor_after = 0;
+        assert_eq!(p.validate(), Ok(()));
+        p.eskf.model_error_position = -1.0;
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("localizer.eskf.model_error_position = -1 must be zero or positive"));
         let mut p = LocalizerParams::default();
         p.rig.t_imu_cam.rotation[0][0] = 2.0;
         assert!(p

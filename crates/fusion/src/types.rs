@@ -50,6 +50,9 @@ pub struct PoseEstimate {
     /// (thesis mode).
     pub velocity_covariance_map: Option<Matrix3<f64>>,
     pub state: TrackingState,
+    /// A fix has been accepted since the start: the origin was confirmed. Until then the
+    /// cloud side searches around it instead of trusting it.
+    pub anchored: bool,
     /// 0 (lost) ..= 1: min(1, 1 cm / position sigma), halved when DEGRADED.
     pub quality: f64,
 }
@@ -102,6 +105,13 @@ pub enum RejectReason {
     Stale,
     /// The estimate has not seen an IMU sample yet.
     NotInitialized,
+    /// Acquisition: the best hypothesis is not clearly better than a different one (ratio of
+    /// their outlier fractions, best / runner-up, above `reacquire.max_ambiguity`).
+    Ambiguous {
+        ratio: f64,
+    },
+    /// Acquisition: a hypothesis found, waiting for the next frame to confirm it.
+    Unconfirmed,
 }
 
 impl RejectReason {
@@ -116,6 +126,8 @@ impl RejectReason {
             RejectReason::Innovation { .. } => "innovation",
             RejectReason::Stale => "stale",
             RejectReason::NotInitialized => "not_initialized",
+            RejectReason::Ambiguous { .. } => "ambiguous",
+            RejectReason::Unconfirmed => "unconfirmed",
         }
     }
 }
@@ -141,6 +153,13 @@ impl std::fmt::Display for RejectReason {
             }
             RejectReason::Stale => write!(f, "fix older than the history"),
             RejectReason::NotInitialized => write!(f, "no IMU sample yet"),
+            RejectReason::Ambiguous { ratio } => write!(
+                f,
+                "acquisition ambiguous: the best hypothesis has {ratio:.2} of the runner-up's outliers"
+            ),
+            RejectReason::Unconfirmed => {
+                write!(f, "acquisition hypothesis waits for the next frame")
+            }
         }
     }
 }
@@ -194,6 +213,9 @@ pub enum Verdict {
     },
     /// Re-acquired: the state was reset to the fix.
     Reacquired,
+    /// Re-anchored: refused fixes agreed with each other against the prediction, so the pose
+    /// was reset to the newest of them (a jump, like a re-acquisition).
+    Reanchored,
     Rejected(RejectReason),
 }
 
@@ -207,7 +229,7 @@ impl Verdict {
         match *self {
             Verdict::Accepted { nis } | Verdict::AcceptedPartial { nis, .. } => Some(nis),
             Verdict::Rejected(RejectReason::Innovation { nis, .. }) => Some(nis),
-            Verdict::Reacquired | Verdict::Rejected(_) => None,
+            Verdict::Reacquired | Verdict::Reanchored | Verdict::Rejected(_) => None,
         }
     }
 }
@@ -219,6 +241,7 @@ impl std::fmt::Display for Verdict {
             Verdict::Accepted { .. } => f.write_str("accepted"),
             Verdict::AcceptedPartial { .. } => f.write_str("partial"),
             Verdict::Reacquired => f.write_str("reacquired"),
+            Verdict::Reanchored => f.write_str("reanchored"),
             Verdict::Rejected(r) => write!(f, "rejected:{}", r.key()),
         }
     }
@@ -252,6 +275,7 @@ mod tests {
         };
         assert_eq!(json(partial), r#""partial""#);
         assert_eq!(json(Verdict::Reacquired), r#""reacquired""#);
+        assert_eq!(json(Verdict::Reanchored), r#""reanchored""#);
         let stale = Verdict::Rejected(RejectReason::Stale);
         assert_eq!(json(stale), r#""rejected:stale""#);
         let gated = Verdict::Rejected(RejectReason::Innovation {

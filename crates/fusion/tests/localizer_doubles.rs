@@ -197,6 +197,10 @@ fn latency_costs_what_the_optimal_filter_predicts_and_more_than_ten_percent_at_3
     e.gyro_bias_random_walk = 1e-11;
     p.measurement.floor_sigma_translation = 1e-6;
     p.measurement.floor_sigma_rotation = 1e-7;
+    p.measurement.floor_sigma_tilt = 1e-7;
+    // The optimal filter for this double: it has no map or IMU model error.
+    e.model_error_position = 0.0;
+    e.model_error_rotation = 0.0;
     let sigma = 0.004;
     let icp = || {
         let mut icp = FakeIcp::new(f, 22);

@@ -131,7 +131,7 @@ impl FixBook {
                 c.fixes_rejected.fetch_add(1, Ordering::Relaxed);
             }
             v => {
-                if v == Verdict::Reacquired && self.had_fix {
+                if matches!(v, Verdict::Reacquired | Verdict::Reanchored) && self.had_fix {
                     // The estimate jumped: the autopilot must reset its EV fusion.
                     self.reset.bump();
                     c.reacquisitions.fetch_add(1, Ordering::Relaxed);

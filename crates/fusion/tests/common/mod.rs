@@ -212,7 +212,7 @@ pub struct FakeIcp {
     pub basin_rad: f64,
     /// Information of translation along IMU x scaled by this (corridor when tiny).
     pub x_information_scale: f64,
-    rng: ChaCha8Rng,
+    seed: u64,
     pub calls: usize,
 }
 
@@ -226,7 +226,7 @@ impl FakeIcp {
             basin_m: 0.3,
             basin_rad: 0.4,
             x_information_scale: 1.0,
-            rng: ChaCha8Rng::seed_from_u64(seed),
+            seed,
             calls: 0,
         }
     }
@@ -243,9 +243,14 @@ impl Registrar for FakeIcp {
         self.t = cloud_time(src);
         let truth = self.flight.truth(self.t);
         let (dt, dr) = pose_distance(initial, &truth);
+        // The error is the frame's, whatever the start or the number of calls before (real
+        // ICP's error comes from the frame and the map): one stream per frame.
+        let frame_key = (self.t * 1e6).round() as u64;
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(self.seed ^ frame_key.wrapping_mul(0x9E37_79B9_7F4A_7C15));
         let n = Normal::new(0.0, 1.0).unwrap();
         let mut d = Vector6::from_fn(|i, _| {
-            n.sample(&mut self.rng)
+            n.sample(&mut rng)
                 * if i < 3 {
                     self.sigma_rot
                 } else {
@@ -271,7 +276,7 @@ impl Registrar for FakeIcp {
         let (transform, ratio, rmse) = if inside {
             (truth * exp(&d), 0.99, 0.01)
         } else {
-            (*initial, 0.3 + 0.1 * self.rng.random::<f64>(), 0.06)
+            (*initial, 0.3 + 0.1 * rng.random::<f64>(), 0.06)
         };
         let cov = info.try_inverse().unwrap();
         Ok(Registration {
