@@ -248,7 +248,16 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 return c;
             }
         }
-        let Some((best, runner_up)) = self.acquire(&predicted.t_map_imu, &mut c.starts) else {
+        // Not LOST: the prediction's own 3-sigma bounds the search (the start is checked
+        // against the origin's stated covariance, not the whole room).
+        let within = (!lost).then(|| {
+            (
+                3.0 * predicted.sigma_rotation(),
+                3.0 * predicted.sigma_position(),
+            )
+        });
+        let Some((best, runner_up)) = self.acquire(&predicted.t_map_imu, within, &mut c.starts)
+        else {
             c.rejected = Some(RejectReason::RegistrationFailed);
             return c;
         };
@@ -349,12 +358,14 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
     }
 
     /// Multi-start: coarse registrations from a yaw x translation grid around the prediction
-    /// on a subsampled source, the best few distinct ones refined at full effort; returns the
+    /// (only the starts `within` (yaw rad, translation m) of it, when given) on a subsampled
+    /// source, the best few distinct ones refined at full effort; returns the
     /// best refined result (highest inlier ratio, then lowest residual) and the best one that
     /// is a different hypothesis, if any.
     fn acquire(
         &mut self,
         predicted: &Pose,
+        within: Option<(f64, f64)>,
         starts_tried: &mut u32,
     ) -> Option<(Registration, Option<Registration>)> {
         let ra = self.params.reacquire;
@@ -378,6 +389,15 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         let take = ra.max_starts_per_frame.clamp(1, n.max(1));
         for k in 0..take.min(n) {
             let s = &self.starts[(self.cursor + k) % n];
+            if let Some((yaw_max, trans_max)) = within {
+                // The nearest start (no offset) is always tried.
+                let outside = s.yaw.abs() > yaw_max + 1e-9
+                    || s.a.abs() > trans_max + 1e-9
+                    || s.b.abs() > trans_max + 1e-9;
+                if outside && (s.yaw != 0.0 || s.a != 0.0 || s.b != 0.0) {
+                    continue;
+                }
+            }
             let rot = UnitQuaternion::from_axis_angle(&self.up, s.yaw) * predicted.rotation;
             let pos = predicted.translation.vector + e1 * s.a + e2 * s.b;
             let guess = Pose::from_parts(Translation3::from(pos), rot);

@@ -61,9 +61,8 @@ impl ModelErrorMatching {
         let surprised = nis > surprise;
         // Two in a row: one in a hundred twice running is one in ten thousand for an honest
         // filter, while real model error comes in stretches.
-        let again = surprised && self.surprised;
         self.surprised = surprised;
-        if again {
+        if surprised {
             let excess = (nis.min(gate.max(surprise)) / surprise).max(1.0);
             self.scale = (self.scale * 4.0 * excess * excess).clamp(self.min, 1.0);
         }
