@@ -17,8 +17,6 @@ pub struct ModelErrorMatching {
     nis_mean: f64,
     rate: f64,
     min: f64,
-    /// The last fix was a surprise.
-    surprised: bool,
 }
 
 /// Fixes over which the mean NIS is averaged: a third of a second at 30 Hz.
@@ -29,7 +27,7 @@ pub const START_SCALE: f64 = 1e-3;
 pub const MIN_SCALE: f64 = 1e-4;
 
 impl ModelErrorMatching {
-    /// Starts low: the first surprises raise it within a few fixes (each pair at least
+    /// Starts low: the first surprises raise it within a few fixes (each at least
     /// quadruples it), while starting high would make the filter under-confident for as long as an
     /// honest filter takes to learn it down.
     pub fn new() -> Self {
@@ -38,7 +36,6 @@ impl ModelErrorMatching {
             nis_mean: 1.0,
             rate: 1.0 / WINDOW,
             min: MIN_SCALE,
-            surprised: false,
         }
     }
 
@@ -54,15 +51,11 @@ impl ModelErrorMatching {
             return;
         }
         // A surprise (NIS past its 99 % quantile, which an honest filter sees once in a
-        // hundred fixes) that follows another raises the factor at once: a filter that expects too little refuses
+        // hundred fixes) raises the factor at once: a filter that expects too little refuses
         // right fixes within a few frames. Otherwise the factor follows the mean NIS per dof
         // slowly, so an honest, noise-free stretch lowers it.
         let surprise = crate::chi2::chi2_quantile(dof, 0.99).unwrap_or(f64::INFINITY);
-        let surprised = nis > surprise;
-        // Two in a row: one in a hundred twice running is one in ten thousand for an honest
-        // filter, while real model error comes in stretches.
-        self.surprised = surprised;
-        if surprised {
+        if nis > surprise {
             let excess = (nis.min(gate.max(surprise)) / surprise).max(1.0);
             self.scale = (self.scale * 4.0 * excess * excess).clamp(self.min, 1.0);
         }
@@ -104,13 +97,16 @@ mod tests {
         let mut m = ModelErrorMatching::new();
         assert_eq!(m.scale(), START_SCALE);
         // Surprises raise it to the configured rates within a handful of fixes.
+        // One surprise (NIS 30 capped at the gate 22.5; 99 % quantile 16.8) multiplies it by
+        // 4 x (22.5 / 16.8)^2, and the mean NIS (1.27 per dof) by a little more.
         m.learn(30.0, 6, 22.5);
+        let want = START_SCALE * 4.0 * (22.5f64 / 16.812).powi(2) * 1.275f64.powf(0.1);
         assert!(
-            m.scale() < 1.1 * START_SCALE,
-            "one surprise alone: {}",
+            (m.scale() / want - 1.0).abs() < 1e-3,
+            "{} vs {want}",
             m.scale()
         );
-        for _ in 0..7 {
+        for _ in 0..4 {
             m.learn(30.0, 6, 22.5);
         }
         assert_eq!(m.scale(), 1.0);
