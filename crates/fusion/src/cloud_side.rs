@@ -30,6 +30,8 @@ struct Start {
 struct Pending {
     t: maploc_geom::MonoTime,
     hypothesis: Pose,
+    /// The hypothesis' own fix covariance.
+    covariance: maploc_geom::Covariance6,
     predicted: Pose,
 }
 
@@ -285,6 +287,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         self.pending = Some(Pending {
             t: t_capture,
             hypothesis: best.transform,
+            covariance: self.measure(&best).covariance,
             predicted: predicted.t_map_imu,
         });
         c.rejected = Some(RejectReason::Unconfirmed);
@@ -321,7 +324,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
 
     /// The pending hypothesis moved by the IMU's motion since, registered again: confirmed
     /// when the frame lands where that motion says (chi-square of the fix against the moved
-    /// hypothesis, with the fix's covariance and the motion's own uncertainty over the
+    /// hypothesis, with both fixes' covariances and the motion's own uncertainty over the
     /// interval) and passes the gates.
     fn confirm(
         &mut self,
@@ -350,7 +353,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             velocity,
         };
         let dt = t_capture.secs_since(p.t).abs();
-        let s = m.covariance + noise.covariance(dt);
+        let s = p.covariance + m.covariance + noise.covariance(dt);
         let z = maploc_geom::pose::right_difference(&guess, &reg.transform);
         let gate = crate::chi2::chi2_quantile(6, self.params.gate.innovation_probability)?;
         let nis = (z.transpose() * s.try_inverse()? * z)[(0, 0)];
