@@ -280,8 +280,11 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 return c;
             }
         }
-        if !lost {
-            c.measurement = Some(self.measure(&best));
+        let m = self.measure(&best);
+        // Not LOST, or LOST but where the IMU-only prediction's own covariance says it may
+        // be (a camera that was away): the IMU corroborates it, no second frame needed.
+        if !lost || within_prediction(&best.transform, &m.covariance, predicted, &self.params) {
+            c.measurement = Some(m);
             return c;
         }
         self.pending = Some(Pending {
@@ -452,6 +455,25 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             .copied();
         Some((best, runner_up))
     }
+}
+
+/// The fix lies inside the prediction's covariance (chi-square of the difference with both
+/// covariances, at the innovation gate's probability).
+fn within_prediction(
+    fix: &Pose,
+    fix_covariance: &maploc_geom::Covariance6,
+    predicted: &PoseEstimate,
+    params: &LocalizerParams,
+) -> bool {
+    let z = maploc_geom::pose::right_difference(&predicted.t_map_imu, fix);
+    let s = predicted.covariance + fix_covariance;
+    let (Some(s_inv), Some(gate)) = (
+        s.try_inverse(),
+        crate::chi2::chi2_quantile(6, params.gate.innovation_probability),
+    ) else {
+        return false;
+    };
+    (z.transpose() * s_inv * z)[(0, 0)] <= gate
 }
 
 /// Two hypotheses are different when they are `distinct_m` apart, rotation counted at 1 m.
