@@ -4,6 +4,7 @@ mod binary;
 mod closed_stdout;
 mod devices_cli;
 mod eval_cli;
+mod hil;
 mod import_build;
 mod layers;
 mod map_prepare;

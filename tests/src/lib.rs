@@ -26,6 +26,10 @@ pub fn maploc_binary() -> &'static Path {
             .expect("target/<profile>");
         let mut build = Command::new(env!("CARGO"));
         build.args(["build", "-q", "-p", "maploc"]);
+        if cfg!(feature = "hil") {
+            // The hardware tests drive the real devices.
+            build.args(["--features", "hil"]);
+        }
         if profile_dir.file_name().is_some_and(|n| n == "release") {
             build.arg("--release");
         }
