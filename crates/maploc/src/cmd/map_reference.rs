@@ -18,7 +18,7 @@ use maploc_fusion::{PoseEstimate, TrackingState};
 use maploc_geom::pose::interpolate_at;
 use maploc_geom::{Covariance6, StampedPose};
 
-use super::replay::{localizer_params, DiskFrames};
+use super::replay::{load_map, localizer_params, DiskFrames};
 use crate::config::Config;
 
 #[derive(Args, Debug)]
@@ -59,16 +59,7 @@ pub fn run(args: &ReferenceArgs) -> anyhow::Result<()> {
             args.map_dir.display()
         );
     }
-    let map_path = args.map_dir.join("map.pcd");
-    let raw = maploc_formats::pcd::read_pcd(&map_path)
-        .with_context(|| format!("reading the map {}", map_path.display()))?;
-    let map = if crate::config::map::prepared_sidecar(&map_path)?.is_some() {
-        raw
-    } else {
-        let mut out = maploc_geom::PointCloud::new();
-        maploc_cloud::FilterChain::new(cfg.map.chain.clone()).apply(&raw, &mut out);
-        out
-    };
+    let map = load_map(&args.map_dir.join("map.pcd"), &cfg)?;
     let params = localizer_params(&cfg, None);
     let engines = EngineParams {
         frame: cfg.frame.chain.clone(),

@@ -346,6 +346,22 @@ fn write_plot(
     std::fs::write(path, svg).with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// The map of a map folder as the localizer uses it: a prepared map as it is, a raw one
+/// through the `[map]` chain.
+pub fn load_map(map_path: &Path, cfg: &Config) -> anyhow::Result<PointCloud> {
+    let raw = maploc_formats::pcd::read_pcd(map_path)
+        .with_context(|| format!("reading the map {}", map_path.display()))?;
+    Ok(
+        if crate::config::map::prepared_sidecar(map_path)?.is_some() {
+            raw
+        } else {
+            let mut out = PointCloud::new();
+            maploc_cloud::FilterChain::new(cfg.map.chain.clone()).apply(&raw, &mut out);
+            out
+        },
+    )
+}
+
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let cfg = match &args.config {
         Some(p) => Config::load(p)?,
@@ -369,15 +385,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     params.validate().context("invalid localizer settings")?;
     let (seq, mut frames) = DiskFrames::open(&args.map_dir, args.sequence)?;
     let map_path = args.map_dir.join("map.pcd");
-    let raw = maploc_formats::pcd::read_pcd(&map_path)
-        .with_context(|| format!("reading the map {}", map_path.display()))?;
-    let map = if crate::config::map::prepared_sidecar(&map_path)?.is_some() {
-        raw
-    } else {
-        let mut out = PointCloud::new();
-        maploc_cloud::FilterChain::new(cfg.map.chain.clone()).apply(&raw, &mut out);
-        out
-    };
+    let map = load_map(&map_path, &cfg)?;
     let engines = EngineParams {
         frame: cfg.frame.chain.clone(),
         ..EngineParams::default()
