@@ -8,6 +8,7 @@ mod hil;
 mod import_build;
 mod layers;
 mod map_prepare;
+mod map_reference;
 mod pcl_oracle;
 mod record_cli;
 mod register_cli;
