@@ -19,7 +19,7 @@ fn the_reference_of_a_simulated_flight_is_its_truth_and_a_missing_ground_truth_i
     ]));
     assert!(out.contains("registered 31 of 31 frames"), "{out}");
     // The simulator's map is where its truth says: registration moves the given poses by
-X
+    // no more than single frames' own ICP error (a few mm at 320x240).
     let truth = dir.path().join("sequence_1/groundtruth.txt");
     let eval = stdout_ok(&maploc(&[
         "eval",
@@ -30,7 +30,9 @@ X
         "--json",
     ]));
     let v: serde_json::Value = serde_json::from_str(&eval).expect("eval --json");
-    let rmse = v["ate"]["translation_m"]["rmse"].as_f64().expect("ATE rmse");
+    let rmse = v["ate"]["translation_m"]["rmse"]
+        .as_f64()
+        .expect("ATE rmse");
     assert!(rmse < 0.01, "reference {rmse} m from the truth: {eval}");
 
     std::fs::remove_file(&truth).unwrap();
