@@ -388,9 +388,10 @@ fn timesync_is_answered_and_sigterm_ends_the_sim_source_with_the_summary() {
 fn a_kidnap_is_reported_lost_with_nan_pose_and_the_reacquisition_bumps_reset_counter() {
     let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
-    // 6 s after the jump: the search walks its grid (nearest starts first; this jump is a
-    // half turn) at whatever frame rate a debug build on a loaded CI machine leaves it.
-    simulate(dir.path(), &["--duration", "8", "--kidnap", "2"]);
+    // 10 s after the jump: the search walks its grid (nearest starts first; this jump is a
+    // half turn) at whatever frame rate a debug build sharing 2 cores with the other tests
+    // leaves it (a release build re-acquires this one in about 1.5 s of live frames).
+    simulate(dir.path(), &["--duration", "12", "--kidnap", "2"]);
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let source = format!("sequence:{}", dir.path().display());
     let mut child = spawn_run(&["--source", &source], socket.local_addr().unwrap());
