@@ -158,6 +158,13 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 || predicted.sigma_rotation() > ra.trigger_sigma_rotation)
     }
 
+    /// Tight enough to track from: within the acquisition trigger's sigmas.
+    fn prediction_is_informative(&self, predicted: &PoseEstimate) -> bool {
+        let ra = &self.params.reacquire;
+        predicted.sigma_position() <= ra.trigger_sigma_position
+            && predicted.sigma_rotation() <= ra.trigger_sigma_rotation
+    }
+
     fn quality_gate(&self, acquisition: bool) -> QualityGate {
         let g = &self.params.gate;
         match (self.params.mode, acquisition) {
@@ -219,6 +226,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             starts: 0,
             points_raw,
             points_filtered: self.source.len(),
+            typical_fit: false,
         };
         if self.source.len() < self.params.gate.min_points {
             c.rejected = Some(RejectReason::TooFewPoints {
@@ -247,6 +255,9 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 c.starts = 1;
                 c.registration = Some(reg);
                 c.measurement = Some(self.measure(&reg));
+                // `confirm` checked it against the acquisition gates, which include the
+                // fit history.
+                c.typical_fit = true;
                 return c;
             }
         }
@@ -268,6 +279,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             c.rejected = Some(r);
             return c;
         }
+        c.typical_fit = true;
         if let Some(ru) = runner_up {
             let ratio = (1.0 - best.inlier_ratio).max(1e-3) / (1.0 - ru.inlier_ratio).max(1e-3);
             if ratio > self.params.reacquire.max_ambiguity {
@@ -281,9 +293,14 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             }
         }
         let m = self.measure(&best);
-        // Not LOST, or LOST but where the IMU-only prediction's own covariance says it may
-        // be (a camera that was away): the IMU corroborates it, no second frame needed.
-        if !lost || within_prediction(&best.transform, &m.covariance, predicted, &self.params) {
+        // Not LOST, or LOST but where an IMU-only prediction still tight enough to track
+        // from says it may be (a camera away for a moment): the IMU corroborates it, no
+        // second frame needed. A prediction past the acquisition trigger corroborates
+        // nothing: its covariance would take any hypothesis in the room.
+        if !lost
+            || (self.prediction_is_informative(predicted)
+                && within_prediction(&best.transform, &m.covariance, predicted, &self.params))
+        {
             c.measurement = Some(m);
             return c;
         }
@@ -311,6 +328,9 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         c.registration = Some(reg);
         match self.quality_gate(false).check(&reg) {
             Ok(()) => {
+                c.typical_fit = self.fits.bounds().is_none_or(|b| {
+                    reg.inlier_ratio >= b.min_inlier_ratio && reg.inlier_rmse <= b.max_inlier_rmse
+                });
                 if predicted.anchored && predicted.state == TrackingState::Tracking {
                     self.fits.push(reg.inlier_ratio, reg.inlier_rmse);
                 }

@@ -321,6 +321,11 @@ impl ImuSide {
                     offset: inn.z,
                     covariance: r_meas,
                 };
+                if !c.typical_fit {
+                    // Not evidence against the prediction: the run is broken.
+                    self.refused.clear();
+                    return Verdict::Rejected(RejectReason::Innovation { nis: inn.nis, gate });
+                }
                 if m.degenerate_dims > 0
                     || !run_agrees(&mut self.refused, refused, &self.params, &f)
                 {
@@ -440,6 +445,7 @@ mod tests {
             starts: 1,
             points_raw: 0,
             points_filtered: 0,
+            typical_fit: true,
         };
         assert_eq!(
             side.apply_correction(&c).verdict,
@@ -459,5 +465,86 @@ mod tests {
         }
         assert_eq!(side.stats().rejected_by_reason["low_inlier_ratio"], 4);
         assert_eq!(side.stats().rejected, 5);
+    }
+
+    /// A side tracking at rest at the origin, its first fix accepted, and a correction
+    /// builder for a fix at `x` metres along IMU x, 1 cm sigma, at the newest sample.
+    fn tracking_at_rest() -> (ImuSide, MonoTime) {
+        let r = [rest(Vector3::new(0.0, 0.0, 9.8))];
+        let init = Init {
+            origin: Pose::identity(),
+            rest: &r,
+            fallback_rest: &[],
+        };
+        let mut side = ImuSide::new(&LocalizerParams::default(), &init).unwrap();
+        let mut t = MonoTime::ZERO;
+        for k in 0..50 {
+            t = MonoTime::from_millis_f64(4.0 * k as f64);
+            side.on_imu(&ImuRecord {
+                sample: ImuSample { t, ..r[0].sample },
+                ..r[0]
+            });
+        }
+        let first = side.apply_correction(&fix_at(t, 0.0, true));
+        assert!(
+            matches!(first.verdict, Verdict::Accepted { .. }),
+            "{first:?}"
+        );
+        (side, t)
+    }
+
+    fn fix_at(t: MonoTime, x: f64, typical_fit: bool) -> Correction {
+        use crate::types::Measurement;
+        use nalgebra::Translation3;
+        Correction {
+            t_capture: t,
+            initial: Pose::identity(),
+            registration: None,
+            measurement: Some(Measurement {
+                t_map_imu: Pose::from_parts(Translation3::new(x, 0.0, 0.0), Default::default()),
+                covariance: Covariance6::identity() * 1e-4,
+                degenerate_dims: 0,
+                weakest_direction: [0.0; 6],
+            }),
+            rejected: None,
+            acquisition: false,
+            starts: 1,
+            points_raw: 1000,
+            points_filtered: 1000,
+            typical_fit,
+        }
+    }
+
+    /// Three fixes 0.5 m off a rest prediction that agree re-anchor there, when they fit the
+    /// map like right fits do; a registration settled in a wrong minimum (an atypical fit)
+    /// never re-anchors however consistently it repeats.
+    #[test]
+    fn agreeing_refused_fixes_reanchor_only_when_their_fits_are_typical() {
+        for typical in [true, false] {
+            let (mut side, start) = tracking_at_rest();
+            let mut verdicts = Vec::new();
+            for k in 1..=4 {
+                let t = MonoTime::from_millis_f64(
+                    start.secs_since(MonoTime::ZERO) * 1e3 + 33.0 * k as f64,
+                );
+                let r = rest(Vector3::new(0.0, 0.0, 9.8));
+                side.on_imu(&ImuRecord {
+                    sample: ImuSample { t, ..r.sample },
+                    ..r
+                });
+                verdicts.push(side.apply_correction(&fix_at(t, 0.5, typical)).verdict);
+            }
+            let refused =
+                |v: &Verdict| matches!(v, Verdict::Rejected(RejectReason::Innovation { .. }));
+            assert!(verdicts[..2].iter().all(refused), "{typical}: {verdicts:?}");
+            if typical {
+                assert_eq!(verdicts[2], Verdict::Reanchored, "{verdicts:?}");
+                let x = side.nominal().unwrap().p.x;
+                assert!((x - 0.5).abs() < 1e-6, "re-anchored at the fix: {x}");
+            } else {
+                assert!(verdicts.iter().all(refused), "{verdicts:?}");
+                assert_eq!(side.stats().reanchored, 0);
+            }
+        }
     }
 }

@@ -197,6 +197,10 @@ pub struct Correction {
     /// Points in the frame: finite raw points, after the filter chain.
     pub points_raw: usize,
     pub points_filtered: usize,
+    /// The fit scores like the recent right fits on this map (`fit_history`), or there is
+    /// no history yet to judge by. Only such fixes are evidence against the prediction: a
+    /// registration that settled in a wrong minimum (a kidnap, clutter) scores worse.
+    pub typical_fit: bool,
 }
 
 /// The IMU side's decision on a correction.
