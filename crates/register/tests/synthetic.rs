@@ -200,3 +200,37 @@ fn coarse_point_to_point_option_and_other_kernels_also_converge() {
         assert!(et < 0.01 && er < 0.3, "{params:?}: {et} {er}");
     }
 }
+
+/// `align_near`: from a guess good to a centimetre, with a fifth of the frame on clutter the
+/// map lacks (a cloud of points hanging in the room), the fit starting at a 10 cm gate stays
+/// at the truth; an infinite start gate is `align` exactly; the configured schedule is back
+/// afterwards.
+#[test]
+fn align_near_starts_the_schedule_at_the_given_gate_and_restores_it() {
+    let truth = look_at([3.0, 2.5, 1.4], [0.5, 0.3, 0.6]);
+    let mut frame = voxelize(
+        &raycast_frame(&furnished_room(), &truth, 320, 240, true, 4),
+        0.05,
+    );
+    let clutter = frame.len() / 4;
+    for k in 0..clutter {
+        // A slab 0.6 x 0.6 x 0.3 m about 1.2 m in front of the camera, in its own frame.
+        let (a, b, c) = ((k % 12) as f32, ((k / 12) % 12) as f32, (k / 144) as f32);
+        let p_cam = nalgebra::Point3::new(0.05 * a - 0.3, 0.05 * b - 0.3, 1.2 + 0.05 * c);
+        frame.points.push(truth.cast::<f32>() * p_cam);
+    }
+    frame.set_unorganized();
+    let guess = truth * offset(5, 0.01, 0.5);
+    let mut icp = Icp::new(IcpParams::default()).unwrap();
+    let before = *icp.params();
+    let near = icp.align_near(room_index(), &frame, &guess, 0.1).unwrap();
+    assert_eq!(*icp.params(), before, "the configured schedule is restored");
+    let (dt, dr) = err(&near.transform, &truth);
+    assert!(dt < 0.015 && dr < 0.5, "{dt} m {dr} deg");
+    let wide = icp.align(room_index(), &frame, &guess).unwrap();
+    let unbounded = icp
+        .align_near(room_index(), &frame, &guess, f64::INFINITY)
+        .unwrap();
+    assert_eq!(unbounded.transform, wide.transform);
+    assert_eq!(unbounded.iterations, wide.iterations);
+}

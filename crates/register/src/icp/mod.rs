@@ -191,6 +191,30 @@ impl Icp {
         }
     }
 
+    /// [`Self::align`] from a guess known to be within about `start_gate_m` of the truth (a
+    /// tracking prediction's 3-sigma): the coarse-to-fine schedule starts there instead of at
+    /// its configured `start_m` (never wider, never below the final gate). A wide first gate
+    /// only widens the basin; from a good guess it lets points the map lacks (clutter, people)
+    /// pair with surfaces far away and pull the fit into another minimum.
+    pub fn align_near(
+        &mut self,
+        map: &MapIndex,
+        source: &PointCloud,
+        initial: &Pose,
+        start_gate_m: f64,
+    ) -> Result<RegistrationResult, RegisterError> {
+        let configured = self.params.schedule;
+        if let Some(mut s) = configured {
+            if start_gate_m.is_finite() && start_gate_m > 0.0 {
+                s.start_m = s.start_m.min(start_gate_m.max(self.params.final_gate()));
+                self.params.schedule = Some(s);
+            }
+        }
+        let result = self.align(map, source, initial);
+        self.params.schedule = configured;
+        result
+    }
+
     /// One run from `initial` and the diagnostics of where it ended.
     fn attempt(
         &mut self,
