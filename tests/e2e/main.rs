@@ -12,6 +12,7 @@ mod map_reference;
 mod pcl_oracle;
 mod record_cli;
 mod register_cli;
+mod replay_clutter;
 mod run_daemon;
 mod run_faults;
 mod sensors_cli;

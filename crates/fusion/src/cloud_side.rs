@@ -13,6 +13,7 @@ use crate::measurement::measurement;
 use crate::params::{LocalizerParams, Mode};
 use crate::reanchor::RelativeNoise;
 use crate::registrar::{Effort, FrameFilter, Registrar, Registration};
+use crate::track_gate::{displacement, TrackGate};
 use crate::types::{Correction, PoseEstimate, RejectReason, TrackingState};
 
 /// One multi-start offset: yaw about gravity (rad) and a translation normal to it (m).
@@ -53,6 +54,7 @@ pub struct CloudSide<F: FrameFilter, R: Registrar> {
     pending: Option<Pending>,
     /// What recent right (tracking) fits scored: the bound an acquired hypothesis must meet.
     fits: FitHistory,
+    track_gate: TrackGate,
 }
 
 impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
@@ -105,6 +107,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             refined: Vec::with_capacity(ra.refine_best.max(1)),
             pending: None,
             fits: FitHistory::default(),
+            track_gate: TrackGate::default(),
             cursor: 0,
             starts,
         })
@@ -318,27 +321,56 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
     fn track(&mut self, mut c: Correction, predicted: &PoseEstimate) -> Correction {
         c.starts += 1;
         c.registration = None;
-        let Ok(reg) = self
+        // Thesis mode registers as the thesis did: its own engine from its own guess.
+        let start_gate = match self.params.mode {
+            Mode::Thesis => f64::INFINITY,
+            Mode::Eskf => self.track_gate.start_gate(displacement(
+                predicted.sigma_position(),
+                predicted.sigma_rotation(),
+            )),
+        };
+        let near = self
             .registrar
-            .align(&self.source, &predicted.t_map_imu, Effort::Full)
-        else {
+            .track(&self.source, &predicted.t_map_imu, start_gate);
+        // A fit from the narrowed gate that scores worse than right fits do may be a
+        // prediction further off than it should be (a kidnap): the configured schedule's wide
+        // basin then decides, as without the narrowing, and the gates judge its result.
+        let reg = match near {
+            Ok(r) if !start_gate.is_finite() || self.is_typical(&r) => Ok(r),
+            _ => {
+                c.starts += 1;
+                self.registrar
+                    .align(&self.source, &predicted.t_map_imu, Effort::Full)
+            }
+        };
+        let Ok(reg) = reg else {
             c.rejected = Some(RejectReason::RegistrationFailed);
             return c;
         };
         c.registration = Some(reg);
         match self.quality_gate(false).check(&reg) {
             Ok(()) => {
-                c.typical_fit = self.fits.bounds().is_none_or(|b| {
-                    reg.inlier_ratio >= b.min_inlier_ratio && reg.inlier_rmse <= b.max_inlier_rmse
-                });
+                c.typical_fit = self.is_typical(&reg);
                 if predicted.anchored && predicted.state == TrackingState::Tracking {
                     self.fits.push(reg.inlier_ratio, reg.inlier_rmse);
+                    let (t, r) =
+                        maploc_geom::pose::pose_distance(&predicted.t_map_imu, &reg.transform);
+                    self.track_gate.push(displacement(t, r));
                 }
                 c.measurement = Some(self.measure(&reg))
             }
             Err(r) => c.rejected = Some(r),
         }
         c
+    }
+
+    /// Passes the tracking gates and scores like the recent right fits (or there is no
+    /// history yet to judge by).
+    fn is_typical(&self, reg: &Registration) -> bool {
+        self.quality_gate(false).check(reg).is_ok()
+            && self.fits.bounds().is_none_or(|b| {
+                reg.inlier_ratio >= b.min_inlier_ratio && reg.inlier_rmse <= b.max_inlier_rmse
+            })
     }
 
     fn measure(&self, reg: &Registration) -> crate::types::Measurement {

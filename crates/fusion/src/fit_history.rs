@@ -76,7 +76,7 @@ impl FitHistory {
 }
 
 /// The `q` quantile (nearest rank) of up to [`CAPACITY`] values, on a stack copy.
-fn quantile(values: &[f64], q: f64) -> f64 {
+pub(crate) fn quantile(values: &[f64], q: f64) -> f64 {
     let mut v = [0.0; CAPACITY];
     let n = values.len().min(CAPACITY);
     v[..n].copy_from_slice(&values[..n]);

@@ -35,6 +35,7 @@ pub mod fit_history;
 pub mod gate;
 pub mod measurement;
 pub mod registrar;
+pub mod track_gate;
 
 // The IMU half.
 pub mod chi2;

@@ -70,25 +70,42 @@ impl Registrar for IcpRegistrar {
         let r = icp
             .align(&self.map, source, initial)
             .map_err(|e| FusionError::Registration(e.to_string()))?;
-        // Information per unit residual variance: J^T J / sigma^2 (the gates and the
-        // measurement covariance then apply their own inflation and floor).
-        let s2 = (r.inlier_rmse * r.inlier_rmse).max(1e-8);
-        Ok(Registration {
-            transform: r.transform,
-            iterations: r.iterations,
-            // Running out of iterations is not divergence (PCL calls it converged); the
-            // quality gates judge the result.
-            converged: !matches!(
-                r.stop,
-                StopReason::TooFewCorrespondences | StopReason::Diverged
-            ),
-            fitness: r.fitness,
-            correspondences: r.correspondences,
-            inlier_ratio: r.inlier_ratio,
-            inlier_rmse: r.inlier_rmse,
-            information: r.information / s2,
-            covariance: r.covariance,
-        })
+        Ok(registration(r))
+    }
+
+    fn track(
+        &mut self,
+        source: &PointCloud,
+        initial: &Pose,
+        start_gate_m: f64,
+    ) -> Result<Registration, FusionError> {
+        let r = self
+            .full
+            .align_near(&self.map, source, initial, start_gate_m)
+            .map_err(|e| FusionError::Registration(e.to_string()))?;
+        Ok(registration(r))
+    }
+}
+
+fn registration(r: maploc_register::RegistrationResult) -> Registration {
+    // Information per unit residual variance: J^T J / sigma^2 (the gates and the
+    // measurement covariance then apply their own inflation and floor).
+    let s2 = (r.inlier_rmse * r.inlier_rmse).max(1e-8);
+    Registration {
+        transform: r.transform,
+        iterations: r.iterations,
+        // Running out of iterations is not divergence (PCL calls it converged); the
+        // quality gates judge the result.
+        converged: !matches!(
+            r.stop,
+            StopReason::TooFewCorrespondences | StopReason::Diverged
+        ),
+        fitness: r.fitness,
+        correspondences: r.correspondences,
+        inlier_ratio: r.inlier_ratio,
+        inlier_rmse: r.inlier_rmse,
+        information: r.information / s2,
+        covariance: r.covariance,
     }
 }
 

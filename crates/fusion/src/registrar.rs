@@ -51,6 +51,19 @@ pub trait Registrar {
         initial: &Pose,
         effort: Effort,
     ) -> Result<Registration, FusionError>;
+
+    /// Tracking: [`Effort::Full`] from a prediction whose 3-sigma displacement of a point
+    /// 3 m away is `start_gate_m`, so an engine with a coarse-to-fine gate may start it
+    /// there. Engines without one register as `align` does.
+    fn track(
+        &mut self,
+        source: &PointCloud,
+        initial: &Pose,
+        start_gate_m: f64,
+    ) -> Result<Registration, FusionError> {
+        let _ = start_gate_m;
+        self.align(source, initial, Effort::Full)
+    }
 }
 
 /// Turns an organized CAM cloud into a filtered, unorganized CAM cloud (NaN removal plus the
