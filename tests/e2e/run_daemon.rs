@@ -388,10 +388,13 @@ fn timesync_is_answered_and_sigterm_ends_the_sim_source_with_the_summary() {
 fn a_kidnap_is_reported_lost_with_nan_pose_and_the_reacquisition_bumps_reset_counter() {
     let _one = ONE_DAEMON.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
-    // 10 s after the jump: the search walks its grid (nearest starts first; this jump is a
+    // 18 s after the jump: the search walks its grid (nearest starts first; this jump is a
     // half turn) at whatever frame rate a debug build sharing 2 cores with the other tests
-    // leaves it (a release build re-acquires this one in about 1.5 s of live frames).
-    simulate(dir.path(), &["--duration", "12", "--kidnap", "2"]);
+    // leaves it: the depth thread drops what the cloud thread cannot take, so under load
+    // fewer frames search (a release build re-acquires this one in about 1.5 s of live
+    // frames; this debug build in 4-6 s on an idle or lightly loaded 2-core machine, and CI
+    // has processed only 111 of 361 frames in 12 s while other tests ran).
+    simulate(dir.path(), &["--duration", "20", "--kidnap", "2"]);
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let source = format!("sequence:{}", dir.path().display());
     let mut child = spawn_run(&["--source", &source], socket.local_addr().unwrap());
@@ -427,7 +430,7 @@ fn a_kidnap_is_reported_lost_with_nan_pose_and_the_reacquisition_bumps_reset_cou
     assert_eq!(
         after.reset_counter,
         before.wrapping_add(1),
-        "one jump, one reset"
+        "one jump, one reset\n{stdout}"
     );
 }
 
