@@ -427,13 +427,7 @@ mod tests {
 
     #[test]
     fn rejections_degrade_then_lose_and_a_fix_before_any_sample_is_refused() {
-        let r = [rest(Vector3::new(0.0, 0.0, 9.8))];
-        let init = Init {
-            origin: Pose::identity(),
-            rest: &r,
-            fallback_rest: &[],
-        };
-        let mut side = ImuSide::new(&LocalizerParams::default(), &init).unwrap();
+        let (mut side, r) = level_at_rest();
         assert_eq!(side.state(), TrackingState::Degraded);
         let mut c = Correction {
             t_capture: MonoTime::ZERO,
@@ -451,7 +445,7 @@ mod tests {
             side.apply_correction(&c).verdict,
             Verdict::Rejected(RejectReason::NotInitialized)
         );
-        side.on_imu(&r[0]);
+        side.on_imu(&r);
         // The refused fix counted as the first rejection: LOST at the fifth.
         for i in 0..4 {
             c.t_capture = MonoTime::from_millis_f64(i as f64);
@@ -467,16 +461,25 @@ mod tests {
         assert_eq!(side.stats().rejected, 5);
     }
 
-    /// A side tracking at rest at the origin, its first fix accepted, and a correction
-    /// builder for a fix at `x` metres along IMU x, 1 cm sigma, at the newest sample.
-    fn tracking_at_rest() -> (ImuSide, MonoTime) {
+    /// A side initialized level at the origin from one rest sample, and that sample.
+    fn level_at_rest() -> (ImuSide, ImuRecord) {
         let r = [rest(Vector3::new(0.0, 0.0, 9.8))];
         let init = Init {
             origin: Pose::identity(),
             rest: &r,
             fallback_rest: &[],
         };
-        let mut side = ImuSide::new(&LocalizerParams::default(), &init).unwrap();
+        (
+            ImuSide::new(&LocalizerParams::default(), &init).unwrap(),
+            r[0],
+        )
+    }
+
+    /// A side tracking at rest at the origin, its first fix accepted, and a correction
+    /// builder for a fix at `x` metres along IMU x, 1 cm sigma, at the newest sample.
+    fn tracking_at_rest() -> (ImuSide, MonoTime) {
+        let (mut side, r) = level_at_rest();
+        let r = [r];
         let mut t = MonoTime::ZERO;
         for k in 0..50 {
             t = MonoTime::from_millis_f64(4.0 * k as f64);

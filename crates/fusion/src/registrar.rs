@@ -52,9 +52,10 @@ pub trait Registrar {
         effort: Effort,
     ) -> Result<Registration, FusionError>;
 
-    /// Tracking: [`Effort::Full`] from a prediction whose 3-sigma displacement of a point
-    /// 3 m away is `start_gate_m`, so an engine with a coarse-to-fine gate may start it
-    /// there. Engines without one register as `align` does.
+    /// Tracking: [`Effort::Full`] from a prediction the truth is well within `start_gate_m`
+    /// of (as the displacement of a point 3 m away; `crate::track_gate`), so an engine with
+    /// a coarse-to-fine gate may start it there. Engines without one register as `align`
+    /// does.
     fn track(
         &mut self,
         source: &PointCloud,
