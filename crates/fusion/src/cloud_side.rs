@@ -7,7 +7,7 @@ use maploc_geom::cloud::is_finite;
 use maploc_geom::{CloudFrame, PointCloud, Pose};
 
 use crate::error::FusionError;
-use crate::fit_history::FitHistory;
+use crate::fit_history::{FitBounds, FitHistory};
 use crate::gate::QualityGate;
 use crate::measurement::measurement;
 use crate::params::{LocalizerParams, Mode};
@@ -157,8 +157,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             && ra.enabled
             && (predicted.state == TrackingState::Lost
                 || !predicted.anchored
-                || predicted.sigma_position() > ra.trigger_sigma_position
-                || predicted.sigma_rotation() > ra.trigger_sigma_rotation)
+                || !self.prediction_is_informative(predicted))
     }
 
     /// Tight enough to track from: within the acquisition trigger's sigmas.
@@ -329,6 +328,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 predicted.sigma_rotation(),
             )),
         };
+        let bounds = self.fits.bounds();
         let near = self
             .registrar
             .track(&self.source, &predicted.t_map_imu, start_gate);
@@ -336,7 +336,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         // prediction further off than it should be (a kidnap): the configured schedule's wide
         // basin then decides, as without the narrowing, and the gates judge its result.
         let reg = match near {
-            Ok(r) if !start_gate.is_finite() || self.is_typical(&r) => Ok(r),
+            Ok(r) if !start_gate.is_finite() || self.is_typical(&r, bounds) => Ok(r),
             _ => {
                 c.starts += 1;
                 self.registrar
@@ -350,7 +350,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         c.registration = Some(reg);
         match self.quality_gate(false).check(&reg) {
             Ok(()) => {
-                c.typical_fit = self.is_typical(&reg);
+                c.typical_fit = self.is_typical(&reg, bounds);
                 if predicted.anchored && predicted.state == TrackingState::Tracking {
                     self.fits.push(reg.inlier_ratio, reg.inlier_rmse);
                     let (t, r) =
@@ -364,11 +364,11 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         c
     }
 
-    /// Passes the tracking gates and scores like the recent right fits (or there is no
+    /// Passes the tracking gates and scores within `bounds`, the fit history's (none: no
     /// history yet to judge by).
-    fn is_typical(&self, reg: &Registration) -> bool {
+    fn is_typical(&self, reg: &Registration, bounds: Option<FitBounds>) -> bool {
         self.quality_gate(false).check(reg).is_ok()
-            && self.fits.bounds().is_none_or(|b| {
+            && bounds.is_none_or(|b| {
                 reg.inlier_ratio >= b.min_inlier_ratio && reg.inlier_rmse <= b.max_inlier_rmse
             })
     }
