@@ -33,6 +33,7 @@ mod simrun;
 use simrun::imperfect::{self, Imperfection};
 use simrun::{
     config, errors, errors_vs, eskf, mean_nees, mean_nees_vs, per_sample_errors, run, sim,
+    trace_frames,
 };
 
 use maploc_fusion::driver::{FrameLog, RunResult};
@@ -542,6 +543,7 @@ fn imperfect_flight(which: Imperfection, seed: u64) -> Row {
     let sim = sim(&cfg, &what);
     let r = run(&sim, &imperfect::eskf_as_configured(&cfg), 0.0, &what);
     let truth = &sim.map_consistent_truth;
+    trace_frames(&r, truth, &what);
     let (ate, _) = errors_vs(&r, truth, 0.0);
     let (ate_s, rot_s) = errors_vs(&r, truth, STEADY_S);
     let (true_s, _) = errors(&r, &sim, STEADY_S);
@@ -615,6 +617,7 @@ fn wrong_start_imperfect(seed: u64) -> Row {
     let sim = sim(&cfg, what);
     let r = run(&sim, &imperfect::eskf_as_configured(&cfg), 0.0, what);
     let truth = &sim.map_consistent_truth;
+    trace_frames(&r, truth, what);
     let (start_m, start_rad) = pose_distance(&sim.sequence.origin, &truth[0].pose);
     let worst = imperfect::worst_after_accepted_fix(&r, truth);
     let tracking = imperfect::time_to_tracking(&r);
@@ -677,6 +680,7 @@ fn kidnap_imperfect(seed: u64) -> Row {
     let (lost, back) = r.lost_then_tracking(k.t);
     let since = |t: Option<maploc_geom::MonoTime>| t.map_or(f64::INFINITY, |t| t.secs_since(k.t));
     let truth = &sim.map_consistent_truth;
+    trace_frames(&r, truth, what);
     let ate_after = back.map_or(f64::INFINITY, |b| {
         errors_vs(&r, truth, b.as_secs_f64() + 0.5).0
     });

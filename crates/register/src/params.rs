@@ -191,12 +191,26 @@ pub struct IcpParams {
     /// Neighbourhood radius of the source normals, m (about twice the frame's voxel leaf).
     pub source_normal_radius_m: f64,
     pub kernel: RobustKernel,
+    /// Back faces of thin structures (`MapIndex::visible`) are culled while the gate is above
+    /// the final one, where a frame slid a board's thickness off would otherwise settle on
+    /// the hidden face. At the final gate this says whether they still are. From the map
+    /// alone a fused map's doubled surface (ghosting: two layers a few cm apart, both seen
+    /// from the same side) looks like a thin board, and culling its "back" layer pins the
+    /// frame onto the other one, a layer's spacing off the truth; the final gate starts
+    /// near the truth, where the nearest surface is the right one.
+    pub cull_back_faces_at_final_gate: bool,
     /// Point-to-plane weight `1 / (1 + (range / d0)^4)` with `d0` this value (m), the source
     /// origin taken as the sensor: depth noise grows as range^2. `None` = equal weights.
     pub range_weight_m: Option<f64>,
     /// Kernel scale = `max(kernel_min_scale_m, kernel_scale_ratio * current gate)`.
     pub kernel_scale_ratio: f64,
     pub kernel_min_scale_m: f64,
+    /// At the final gate, the kernel scale comes from the fit itself: this many robust
+    /// sigmas (1.4826 x the median |residual|) of the previous iteration's pairs, between
+    /// `kernel_min_scale_m` and the gate-tied scale above. A fixed scale that suits one map's
+    /// residuals is too wide on a clean map (a ghosted surface's second layer, centimetres
+    /// off, still pulls) and too narrow on a noisy one. 0 = the gate-tied scale throughout.
+    pub kernel_residual_sigmas: f64,
     /// Source points used per iteration (evenly strided over the finite points); 0 = all
     /// (PCL). The final diagnostics always use every finite point.
     pub max_source_points: usize,
@@ -241,9 +255,12 @@ impl Default for IcpParams {
             max_normal_angle_deg: Some(30.0),
             source_normal_radius_m: 0.1,
             kernel: RobustKernel::GemanMcClure,
+            cull_back_faces_at_final_gate: false,
             range_weight_m: Some(2.5),
             kernel_scale_ratio: 0.25,
-            kernel_min_scale_m: 0.02,
+            // About the Xtion's depth step at 1.5 m: below it residuals are quantization.
+            kernel_min_scale_m: 0.004,
+            kernel_residual_sigmas: 3.0,
             max_source_points: 1500,
             min_correspondences: 30,
             max_correction: Some(MaxCorrection {
@@ -286,9 +303,11 @@ impl IcpParams {
             max_normal_angle_deg: None,
             source_normal_radius_m: 0.1,
             kernel: RobustKernel::L2,
+            cull_back_faces_at_final_gate: false,
             range_weight_m: None,
             kernel_scale_ratio: 1.0,
             kernel_min_scale_m: 0.0,
+            kernel_residual_sigmas: 0.0,
             max_source_points: 0,
             min_correspondences: 3,
             max_correction: None,
@@ -353,6 +372,7 @@ impl IcpParams {
             ("mse_absolute_epsilon", self.mse_absolute_epsilon),
             ("kernel_scale_ratio", self.kernel_scale_ratio),
             ("kernel_min_scale_m", self.kernel_min_scale_m),
+            ("kernel_residual_sigmas", self.kernel_residual_sigmas),
             ("range_weight_m", self.range_weight_m.unwrap_or(1.0)),
             (
                 "covariance.floor_rotation_rad",

@@ -147,16 +147,19 @@ fn recovery_rate(kind: Frame, cases: u32, max_t: f64, max_r: f64) -> (usize, usi
 /// final gate and are reported as [`StopReason::PoorFit`], by the inlier-ratio verdict or,
 /// after sliding away from their start, by the rescue ([`Rescue`]) that restarts them.
 ///
-/// Edge-filtered frames: 97/100 from up to 10 cm / 5 deg and 96/100 from up to 20 cm / 10 deg,
-/// the full range. Flying pixels kept: 38/40 and 36/40. The misses (printed): frames
-/// whose noisy optimum is ~9 mm / 0.25 deg from the truth, PoorFits no restart mends, and a
-/// raw frame that runs out of iterations 14 deg off. The floors below (one case of slack)
-/// guard these figures against regressions.
+/// Edge-filtered frames: 98/100 from up to 10 cm / 5 deg and 97/100 from up to 20 cm / 10 deg,
+/// the full range. Flying pixels kept: 37/40 and 34/40 (38 and 36 while back faces
+/// were culled at the final gate too: a mixed pixel between a board and the wall behind it
+/// then paired with the board's visible face; that culling pinned frames onto a ghosted
+/// map's second layer, see `IcpParams::cull_back_faces_at_final_gate`). The misses
+/// (printed): frames whose noisy optimum is ~9 mm / 0.25 deg from the truth, PoorFits no
+/// restart mends, and a raw frame that runs out of iterations 14 deg off. The floors below
+/// (one case of slack) guard these figures against regressions.
 #[test]
 fn point_to_plane_recovery_rate_on_the_simulated_room() {
     for (kind, name, cases, floors) in [
-        (Frame::Filtered, "edge-filtered", 100, [96, 95]),
-        (Frame::Raw, "flying pixels kept", 40, [37, 35]),
+        (Frame::Filtered, "edge-filtered", 100, [97, 96]),
+        (Frame::Raw, "flying pixels kept", 40, [36, 33]),
     ] {
         for ((max_t, max_r), floor) in [(0.1, 5.0), (0.2, 10.0)].into_iter().zip(floors) {
             let (good, false_converged, misses) = recovery_rate(kind, cases, max_t, max_r);

@@ -234,3 +234,43 @@ fn align_near_starts_the_schedule_at_the_given_gate_and_restores_it() {
     assert_eq!(unbounded.transform, wide.transform);
     assert_eq!(unbounded.iterations, wide.iterations);
 }
+
+/// A fused map's ghosting: the wall the camera faces doubled 3 cm into the room, a layer
+/// as dense as the wall itself. From the map alone the pair looks like a thin board whose
+/// hidden face is the true wall. Culling that "back face" at the final gate pins the frame
+/// onto the ghost (3.4 cm off here); matching the nearest surface there keeps the fit
+/// within millimetres of the truth.
+#[test]
+fn a_ghosted_wall_does_not_pull_the_fit_onto_its_ghost() {
+    let truth = look_at([3.0, 2.5, 1.4], [0.5, 0.3, 0.6]);
+    let frame = voxelize(
+        &raycast_frame(&furnished_room(), &truth, 320, 240, true, 7),
+        0.05,
+    );
+    let mut map = surface_map(&furnished_room(), 0.02, None);
+    let ghost: Vec<_> = map
+        .points
+        .iter()
+        .filter(|p| p.x == 0.0)
+        .map(|p| maploc_geom::Point::new(0.03, p.y, p.z))
+        .collect();
+    assert!(ghost.len() > 10_000, "the wall has {} points", ghost.len());
+    map.points.extend(ghost);
+    map.set_unorganized();
+    let index = MapIndex::build(&map, &MapIndexParams::default()).unwrap();
+    let run = |cull: bool| {
+        let mut icp = Icp::new(IcpParams {
+            cull_back_faces_at_final_gate: cull,
+            ..IcpParams::default()
+        })
+        .unwrap();
+        let r = icp.align_near(&index, &frame, &truth, 0.1).unwrap();
+        err(&r.transform, &truth)
+    };
+    let (dt, dr) = run(false);
+    // Depth noise puts some of the wall's points nearer the ghost: a few mm remain.
+    assert!(dt < 0.01 && dr < 0.2, "{dt} m {dr} deg");
+    // The mechanism this guards against, so the test cannot pass for another reason.
+    let (dt_culled, _) = run(true);
+    assert!(dt_culled > 0.02, "culled at the final gate: {dt_culled} m");
+}

@@ -77,6 +77,10 @@ pub struct FrameLog {
     /// tracking): translation, metres, and rotation, degrees.
     pub moved_m: Option<f64>,
     pub moved_deg: Option<f64>,
+    /// Where registration started and where it landed, `t_map_imu` as TUM's
+    /// `tx ty tz qx qy qz qw`: what a user tuning on a replay compares with the truth.
+    pub initial_t_map_imu: [f64; 7],
+    pub registered_t_map_imu: Option<[f64; 7]>,
     /// Wall time of prepare + register for this frame, ms.
     pub processing_ms: f64,
 }
@@ -210,9 +214,17 @@ impl FrameLog {
                     .angle_to(&c.initial.rotation)
                     .to_degrees()
             }),
+            initial_t_map_imu: tum_pose(&c.initial),
+            registered_t_map_imu: r.map(|r| tum_pose(&r.transform)),
             processing_ms: processing_ns as f64 * 1e-6,
         }
     }
+}
+
+fn tum_pose(p: &maploc_geom::Pose) -> [f64; 7] {
+    let t = p.translation.vector;
+    let q = p.rotation.quaternion();
+    [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@
 use maploc_fusion::driver::{self, DriverParams, RunResult};
 use maploc_fusion::real_engines::{build_localizer, EngineParams};
 use maploc_fusion::LocalizerParams;
-use maploc_geom::StampedPose;
+use maploc_geom::{MonoTime, StampedPose};
 use maploc_sim::{simulate, MapTilt, OriginError, SimConfig, SimOutput, TrajectoryKind};
 
 pub mod imperfect;
@@ -261,4 +261,48 @@ pub fn wrong_origin_case(seed: u64) -> (SimConfig, LocalizerParams) {
     p.eskf.initial_sigma_position = 0.3;
     p.eskf.initial_sigma_rotation = 20f64.to_radians();
     (cfg, p)
+}
+
+/// With `MAPLOC_MATRIX_TRACE=1` (any value), each frame of `r` on stderr: state, verdict,
+/// fit, and how far the initial guess and the registration were from `truth` at the
+/// capture time. For diagnosing one case and seed (`MAPLOC_MATRIX_CASES`, one seed).
+pub fn trace_frames(r: &RunResult, truth: &[StampedPose], what: &str) {
+    if std::env::var_os("MAPLOC_MATRIX_TRACE").is_none() {
+        return;
+    }
+    let pose = |v: &[f64; 7]| {
+        maploc_geom::Pose::from_parts(
+            nalgebra::Translation3::new(v[0], v[1], v[2]),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                v[6], v[3], v[4], v[5],
+            )),
+        )
+    };
+    let err = |p: &maploc_geom::Pose, t: f64| {
+        let g = maploc_geom::pose::interpolate_at(truth, MonoTime::from_secs_f64(t))
+            .expect("capture inside the truth");
+        (
+            (p.translation.vector - g.translation.vector).norm() * 100.0,
+            p.rotation.angle_to(&g.rotation).to_degrees(),
+        )
+    };
+    eprintln!("trace {what}: t state verdict inliers rmse_cm init_cm/deg reg_cm/deg moved_cm");
+    for f in &r.frames {
+        let (ic, id) = err(&pose(&f.initial_t_map_imu), f.t_capture_s);
+        let reg = f
+            .registered_t_map_imu
+            .map(|v| err(&pose(&v), f.t_capture_s))
+            .map_or("-".to_string(), |(c, d)| format!("{c:.2}/{d:.2}"));
+        eprintln!(
+            "  {:.3} {:?} {} nis={} {:.3} {:.2} {ic:.2}/{id:.2} {reg} {:.2}{}",
+            f.t_capture_s,
+            f.state,
+            f.verdict,
+            f.nis.map_or("-".to_string(), |n| format!("{n:.1}")),
+            f.inlier_ratio.unwrap_or(f64::NAN),
+            f.inlier_rmse.unwrap_or(f64::NAN) * 100.0,
+            f.moved_m.unwrap_or(f64::NAN) * 100.0,
+            if f.acquisition { " acq" } else { "" }
+        );
+    }
 }

@@ -13,6 +13,8 @@ use nalgebra::Vector3;
 use super::factor::Factor;
 use super::rigid::{f32s, v3, Rt};
 use crate::map_index::MapIndex;
+#[cfg(doc)]
+use crate::params::IcpParams;
 use crate::params::Search;
 
 /// The nearest map point of a moved source point (`None`: outside the grid).
@@ -31,23 +33,38 @@ pub(super) struct Matcher<'a> {
     pub rt: Rt,
     /// The sensor's position in MAP under `rt`: back-facing map points are not matched.
     sensor: [f64; 3],
+    /// Whether back faces are culled ([`IcpParams::cull_back_faces_at_final_gate`]).
+    cull: bool,
 }
 
 impl<'a> Matcher<'a> {
-    /// `sensor_in_source`: the cloud's viewpoint.
-    pub fn new(map: &'a MapIndex, search: Search, rt: Rt, sensor_in_source: &[f32; 3]) -> Self {
+    /// `sensor_in_source`: the cloud's viewpoint; `cull`: replace back-facing map points by
+    /// the face the sensor sees.
+    pub fn new(
+        map: &'a MapIndex,
+        search: Search,
+        rt: Rt,
+        sensor_in_source: &[f32; 3],
+        cull: bool,
+    ) -> Self {
         Matcher {
             map,
             search,
             rt,
             sensor: rt.apply(sensor_in_source).into(),
+            cull,
         }
     }
 
-    /// The visible map point standing for map point `j` seen from the sensor.
+    /// The visible map point standing for map point `j` seen from the sensor (`j` itself
+    /// when not culling).
     #[inline]
     pub fn visible(&self, j: usize, q: &[f32; 3]) -> Option<usize> {
-        self.map.visible(j, q, &self.sensor)
+        if self.cull {
+            self.map.visible(j, q, &self.sensor)
+        } else {
+            Some(j)
+        }
     }
 
     /// The pair of a sampled source point `s` for `factor`: the moved point and its map point.

@@ -27,7 +27,13 @@ impl Icp {
         let p = &self.params;
         let gate = p.final_gate();
         let gate2 = gate * gate;
-        let matcher = Matcher::new(map, p.search, Rt::of(&transform), &sensor_of(source));
+        let matcher = Matcher::new(
+            map,
+            p.search,
+            Rt::of(&transform),
+            &sensor_of(source),
+            p.cull_back_faces_at_final_gate,
+        );
         let rt = matcher.rt;
         let mut h = Matrix6::<f64>::zeros();
         let mut correspondences = 0usize;

@@ -80,7 +80,7 @@ impl Factors {
         let sv = v3(s);
         let w = self.kernel_weight(r) * self.range_factor(&sv);
         eq.add_row(&sv, &(self.r_t * n), r, w);
-        eq.add_pair(r * r);
+        eq.add_pair(r);
     }
 
     #[inline]
@@ -97,13 +97,14 @@ impl Factors {
         if d2 > self.gate2 {
             return;
         }
-        let w = self.kernel_weight(d2.sqrt());
+        let d = d2.sqrt();
+        let w = self.kernel_weight(d);
         let sv = v3(s);
         for a in 0..3 {
             let k = self.r_t.column(a).into_owned();
             eq.add_row(&sv, &k, diff[a], w);
         }
-        eq.add_pair(d2);
+        eq.add_pair(d);
     }
 
     /// The robust kernel's weight; 1 under an unbounded gate (no scale).

@@ -57,6 +57,7 @@ mod normal_equations;
 mod point_to_plane;
 mod point_to_point;
 mod rescue;
+mod residual_spread;
 mod rigid;
 mod schedule;
 mod termination;

@@ -4,9 +4,11 @@
 use maploc_geom::Vector6;
 use nalgebra::{Matrix6, SymmetricEigen, Vector3};
 
+use super::residual_spread::ResidualSpread;
 use crate::diagnostics::plane_jacobian;
 
-/// `H = J^T W J`, `g = J^T W r` and the pair count and squared-residual sum of one iteration.
+/// `H = J^T W J`, `g = J^T W r` and the pair count, squared-residual sum and residual
+/// spread of one iteration.
 pub(super) struct NormalEquations {
     h: Matrix6<f64>,
     g: Vector6,
@@ -14,21 +16,32 @@ pub(super) struct NormalEquations {
     pub count: usize,
     /// Sum of their unweighted squared residuals (for the mean squared error).
     pub r2_sum: f64,
+    pub spread: ResidualSpread,
 }
 
 impl NormalEquations {
-    pub fn new() -> Self {
+    /// Empty, for pairs inside `gate`.
+    pub fn new(gate: f64) -> Self {
         NormalEquations {
             h: Matrix6::zeros(),
             g: Vector6::zeros(),
             count: 0,
             r2_sum: 0.0,
+            spread: ResidualSpread::new(gate),
         }
     }
 
     /// Drops everything accumulated.
     pub fn reset(&mut self) {
-        *self = NormalEquations::new();
+        self.h = Matrix6::zeros();
+        self.g = Vector6::zeros();
+        self.count = 0;
+        self.r2_sum = 0.0;
+        self.spread = ResidualSpread::new(self.spread_gate());
+    }
+
+    fn spread_gate(&self) -> f64 {
+        self.spread.gate()
     }
 
     /// One residual row `r` with the point-to-plane Jacobian of source point `s` and the
@@ -41,11 +54,13 @@ impl NormalEquations {
         self.g += (w * r) * jac;
     }
 
-    /// Counts one correspondence, whose rows are added, with its squared residual.
+    /// Counts one correspondence, whose rows are added, with its residual (plane distance
+    /// or point distance).
     #[inline]
-    pub fn add_pair(&mut self, squared_residual: f64) {
+    pub fn add_pair(&mut self, residual: f64) {
         self.count += 1;
-        self.r2_sum += squared_residual;
+        self.r2_sum += residual * residual;
+        self.spread.add(residual.abs());
     }
 
     pub fn mse(&self) -> f64 {

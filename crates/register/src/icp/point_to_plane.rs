@@ -33,12 +33,16 @@ impl Icp {
         let mut criteria = GaussNewtonCriteria::new(&p);
         let sensor = sensor_of(source);
         let mut t = *initial;
+        // The previous iteration's robust residual sigma.
+        let mut spread: Option<f64> = None;
         for it in 1..=p.max_iterations {
             self.links.begin_iteration();
             let stage = schedule.stage();
-            let matcher = Matcher::new(map, p.search, Rt::of(&t), &sensor);
-            let factors = Factors::new(&p, &matcher.rt.r, stage.gate, stage.kernel_scale);
-            let mut eq = NormalEquations::new();
+            let cull = !stage.at_final || p.cull_back_faces_at_final_gate;
+            let matcher = Matcher::new(map, p.search, Rt::of(&t), &sensor, cull);
+            let scale = kernel_scale(&p, &stage, spread);
+            let factors = Factors::new(&p, &matcher.rt.r, stage.gate, scale);
+            let mut eq = NormalEquations::new(stage.gate);
             if stage.every_point {
                 self.pair_every_point(&matcher, &factors, source, &mut eq);
             } else {
@@ -47,6 +51,7 @@ impl Icp {
             if eq.count < p.min_correspondences {
                 return (t, it, StopReason::TooFewCorrespondences);
             }
+            spread = eq.spread.sigma();
             let delta = clamp_step(eq.solve(p.update_condition_max), stage.gate);
             let next = pose::perturb(&t, &delta);
             if !delta.iter().all(|x| x.is_finite())
@@ -124,6 +129,20 @@ impl Icp {
             eq.reset();
             pair_all(eq, false);
         }
+    }
+}
+
+/// The stage's gate-tied kernel scale, or at the final gate `kernel_residual_sigmas` times
+/// the previous iteration's residual sigma within `[kernel_min_scale_m, gate-tied]`.
+fn kernel_scale(p: &crate::params::IcpParams, stage: &Stage, spread: Option<f64>) -> f64 {
+    match spread {
+        Some(sigma) if stage.at_final && p.kernel_residual_sigmas > 0.0 => {
+            (p.kernel_residual_sigmas * sigma).clamp(
+                p.kernel_min_scale_m.min(stage.kernel_scale),
+                stage.kernel_scale,
+            )
+        }
+        _ => stage.kernel_scale,
     }
 }
 
