@@ -331,7 +331,18 @@ impl ImuSide {
                 {
                     return Verdict::Rejected(RejectReason::Innovation { nis: inn.nis, gate });
                 }
-                eskf::reset_pose(&mut f, &m.t_map_imu, &r_meas, 0.0);
+                // The prediction's velocity was off by the run's drift: mended with the pose,
+                // and as uncertain as two fixes' noise over the run's span makes it.
+                let needed = self.params.gate.reanchor_after as usize;
+                if let Some(drift) = self.refused.drift(needed) {
+                    f.x.v += f.x.q * drift;
+                }
+                eskf::reset_pose(
+                    &mut f,
+                    &m.t_map_imu,
+                    &r_meas,
+                    self.refused.drift_sigma(needed),
+                );
                 self.stats.reanchored += 1;
                 match k {
                     Some(k) => e.replay_from(f, k),
@@ -549,5 +560,36 @@ mod tests {
                 assert_eq!(side.stats().reanchored, 0);
             }
         }
+    }
+
+    /// Fixes that move at 3 m/s while the prediction stays at rest (its velocity that far
+    /// off, as after wrong fixes) slide 10 cm per frame against it: they agree once the
+    /// slide is allowed for, and the re-anchoring mends the velocity with the pose.
+    #[test]
+    fn refused_fixes_sliding_at_a_constant_rate_reanchor_and_mend_the_velocity() {
+        let (mut side, start) = tracking_at_rest();
+        let t_of = |k: usize| {
+            MonoTime::from_millis_f64(start.secs_since(MonoTime::ZERO) * 1e3 + 33.0 * k as f64)
+        };
+        let mut verdicts = Vec::new();
+        for k in 1..=3 {
+            let t = t_of(k);
+            let r = rest(Vector3::new(0.0, 0.0, 9.8));
+            side.on_imu(&ImuRecord {
+                sample: ImuSample { t, ..r.sample },
+                ..r
+            });
+            let x = 0.5 + 3.0 * 0.033 * k as f64;
+            verdicts.push(side.apply_correction(&fix_at(t, x, true)).verdict);
+        }
+        assert!(
+            verdicts[..2]
+                .iter()
+                .all(|v| matches!(v, Verdict::Rejected(RejectReason::Innovation { .. }))),
+            "{verdicts:?}"
+        );
+        assert_eq!(verdicts[2], Verdict::Reanchored, "{verdicts:?}");
+        let v = side.nominal().unwrap().v;
+        assert!((v.x - 3.0).abs() < 0.05 && v.yz().norm() < 1e-3, "{v:?}");
     }
 }

@@ -9,6 +9,7 @@
 //! reset, counted like a re-acquisition) instead of refusing them until it is LOST.
 
 use maploc_geom::{Covariance6, MonoTime, Vector6};
+use nalgebra::Vector3;
 
 use crate::chi2::chi2_quantile;
 
@@ -78,7 +79,11 @@ impl RefusedRun {
 
     /// True when the newest `needed` refusals all agree: every pair's offsets differ by no
     /// more than their covariances plus `noise` over the time between them allow (chi-square
-    /// with 6 degrees of freedom at `probability`).
+    /// with 6 degrees of freedom at `probability`), once a run of three or more is rid of
+    /// its [`drift`](Self::drift): a prediction whose velocity is off (wrong fixes taken
+    /// before, a bias) slides along the fixes at a constant rate, and fixes that agree with
+    /// each other up to that slide are as much evidence against it as fixes that see one
+    /// offset.
     pub fn agrees(&self, needed: usize, probability: f64, noise: &RelativeNoise) -> bool {
         if needed < 2 || self.len < needed {
             return false;
@@ -86,7 +91,19 @@ impl RefusedRun {
         let Some(gate) = chi2_quantile(6, probability) else {
             return false;
         };
+        let drift = self.drift(needed).unwrap_or_else(Vector3::zeros);
         let run = &self.items[self.len - needed..self.len];
+        let Some(Some(newest)) = run.last() else {
+            return false;
+        };
+        let detrended = |r: &Refused| {
+            let mut o = r.offset;
+            let back = r.t.secs_since(newest.t);
+            for a in 0..3 {
+                o[3 + a] -= drift[a] * back;
+            }
+            o
+        };
         for (i, a) in run.iter().enumerate() {
             for b in &run[i + 1..] {
                 let (Some(a), Some(b)) = (a, b) else {
@@ -97,13 +114,63 @@ impl RefusedRun {
                 let Some(s_inv) = s.try_inverse() else {
                     return false;
                 };
-                let d = b.offset - a.offset;
+                let d = detrended(b) - detrended(a);
                 if (d.transpose() * s_inv * d)[(0, 0)] > gate {
                     return false;
                 }
             }
         }
         true
+    }
+
+    /// About the 1-sigma (m/s) of [`drift`](Self::drift) over the newest `needed`: the first
+    /// and last fixes' translation noise over their time apart (0 without a span).
+    pub fn drift_sigma(&self, needed: usize) -> f64 {
+        if needed < 2 || self.len < needed {
+            return 0.0;
+        }
+        let (Some(a), Some(b)) = (&self.items[self.len - needed], &self.items[self.len - 1]) else {
+            return 0.0;
+        };
+        let span = b.t.secs_since(a.t);
+        if span <= 0.0 {
+            return 0.0;
+        }
+        let var = |r: &Refused| {
+            r.covariance
+                .fixed_view::<3, 3>(3, 3)
+                .into_owned()
+                .symmetric_eigenvalues()
+                .max()
+                .max(0.0)
+        };
+        (var(a) + var(b)).sqrt() / span
+    }
+
+    /// The rate (m/s, IMU axes) at which the newest `needed` offsets' translation changes:
+    /// the least-squares slope over time, `None` for fewer than three (two always fit a
+    /// line) or a run without time between its fixes. The prediction's velocity is off by
+    /// minus this.
+    pub fn drift(&self, needed: usize) -> Option<Vector3<f64>> {
+        if needed < 3 || self.len < needed {
+            return None;
+        }
+        let items = &self.items[self.len - needed..self.len];
+        let t0 = items[0].as_ref()?.t;
+        let (mut st, mut so) = (0.0, Vector3::zeros());
+        for r in items.iter().flatten() {
+            st += r.t.secs_since(t0);
+            so += r.offset.fixed_rows::<3>(3).into_owned();
+        }
+        let n = needed as f64;
+        let (tm, om) = (st / n, so / n);
+        let (mut stt, mut sto) = (0.0, Vector3::zeros());
+        for r in items.iter().flatten() {
+            let dt = r.t.secs_since(t0) - tm;
+            stt += dt * dt;
+            sto += (r.offset.fixed_rows::<3>(3).into_owned() - om) * dt;
+        }
+        (stt > 1e-12).then(|| sto / stt)
     }
 }
 
@@ -175,5 +242,28 @@ mod tests {
         }
         assert_eq!(run.len(), MAX_RUN);
         assert!(run.agrees(MAX_RUN - 1, 0.999, &NOISE));
+    }
+
+    /// A prediction 3 m/s off slides along exact fixes by 10 cm a frame: seen as one
+    /// offset they disagree (chi-square 50 and 200 between 1 cm fixes), rid of the slide
+    /// they agree, and the drift is the slide's rate.
+    #[test]
+    fn a_constant_slide_is_the_drift_and_agrees() {
+        let mut run = RefusedRun::default();
+        for k in 0..3 {
+            let t = k as f64 * 0.033;
+            run.push(refused(t, 0.5 + 3.0 * t));
+        }
+        assert!(run.agrees(3, 0.999, &NOISE));
+        let d = run.drift(3).unwrap();
+        assert!((d.x - 3.0).abs() < 1e-9 && d.yz().norm() < 1e-12, "{d:?}");
+        // 1 cm fixes 66 ms apart: sqrt(2) cm / 0.066 s.
+        assert!((run.drift_sigma(3) - 0.01 * 2f64.sqrt() / 0.066).abs() < 1e-6);
+        // Two always fit a line: no drift, the plain offsets are compared.
+        assert_eq!(run.drift(2), None);
+        assert!(!run.agrees(2, 0.999, &NOISE));
+        // A jump that is not a slide still disagrees (the test above).
+        run.push(refused(0.1, 0.0));
+        assert!(!run.agrees(3, 0.999, &NOISE));
     }
 }
