@@ -22,30 +22,28 @@ impl FrameFilter for FilterChain {
     }
 }
 
-/// ICP against a map index built once. Multi-start acquisition is its own set of restarts,
-/// so its engines run without the ICP's poor-fit rescue: the coarse one (ranking starts) runs
-/// few iterations on the already subsampled source, the refine one full iterations.
+/// ICP against a map index built once. The coarse engine (ranking multi-start's starts) runs
+/// few iterations on the already subsampled source and without the ICP's poor-fit rescue:
+/// the starts are its own restarts. The chosen starts are refined by the full engine, rescue
+/// included: 400 points rank an alias a few decimetres off (a ghosted map's repeated
+/// structure) above the right pose, and a doubtful refined fit's restarts find the right one
+/// (matrix case 7, 30 cm / 20 deg off: 3 of 5 seeds right without, 5 with).
 pub struct IcpRegistrar {
     map: MapIndex,
     full: Icp,
-    refine: Icp,
     coarse: Icp,
 }
 
 impl IcpRegistrar {
     pub fn new(map: MapIndex, params: IcpParams) -> Result<Self, RegisterError> {
-        let refine = IcpParams {
-            rescue: None,
-            ..params
-        };
         let coarse = IcpParams {
             max_iterations: params.max_iterations.min(8),
-            ..refine
+            rescue: None,
+            ..params
         };
         Ok(IcpRegistrar {
             map,
             full: Icp::new(params)?,
-            refine: Icp::new(refine)?,
             coarse: Icp::new(coarse)?,
         })
     }
@@ -63,8 +61,7 @@ impl Registrar for IcpRegistrar {
         effort: Effort,
     ) -> Result<Registration, FusionError> {
         let icp = match effort {
-            Effort::Full => &mut self.full,
-            Effort::Refine => &mut self.refine,
+            Effort::Full | Effort::Refine => &mut self.full,
             Effort::Coarse => &mut self.coarse,
         };
         let r = icp

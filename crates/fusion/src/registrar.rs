@@ -15,7 +15,8 @@ use crate::error::FusionError;
 pub enum Effort {
     /// Full registration with the configured parameters (tracking).
     Full,
-    /// Full iterations from a start that multi-start already chose: no restarts of its own.
+    /// Full registration from a start that multi-start already chose (an engine may run it
+    /// as `Full`; doubles tell them apart).
     Refine,
     /// Few iterations on a subsampled source, to rank starts.
     Coarse,

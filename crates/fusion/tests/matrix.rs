@@ -313,6 +313,7 @@ fn wrong_origin(seed: u64) -> Row {
     let (cfg, p) = simrun::wrong_origin_case(seed);
     let sim = sim(&cfg, what);
     let r = run(&sim, &p, 0.0, what);
+    trace_frames(&r, &sim.sequence.ground_truth, what);
     let errs = per_sample_errors(&r, &sim);
     let t0 = errs.first().map_or(0.0, |e| e.0);
     let converged = errs
@@ -667,7 +668,8 @@ const KIDNAP_IMPERFECT_COLS: &[Col] = &[
 ];
 
 /// Case 6's kidnap on a ghosted, misregistered, cluttered map, against the map-consistent
-/// truth. Criterion: TRACKING again within 1 s of the jump.
+/// truth. Criterion: TRACKING again within 1 s of the jump, at the right pose (ATE from 0.5 s
+/// after it within 1 cm).
 fn kidnap_imperfect(seed: u64) -> Row {
     let what = "kidnap, imperfect map";
     let cfg = imperfect::kidnap_imperfect(seed);
@@ -685,11 +687,15 @@ fn kidnap_imperfect(seed: u64) -> Row {
         errors_vs(&r, truth, b.as_secs_f64() + 0.5).0
     });
     let back_s = since(back);
-    let mut note = if back_s <= 1.0 {
-        String::new()
-    } else {
-        format!("TRACKING again after {back_s:.2} s")
-    };
+    // Re-acquired means at the right pose: TRACKING somewhere else is a wrong reset.
+    let mut failed = Vec::new();
+    if back_s > 1.0 {
+        failed.push(format!("TRACKING again after {back_s:.2} s"));
+    }
+    if back_s.is_finite() && !within(ate_after, ATE_MAX_M) {
+        failed.push(format!("ATE after {:.2} cm", ate_after * 100.0));
+    }
+    let mut note = failed.join(", ");
     let rej = rejections(&r);
     if !rej.is_empty() {
         let _ = write!(note, "{}{rej}", if note.is_empty() { "" } else { " | " });
@@ -701,7 +707,7 @@ fn kidnap_imperfect(seed: u64) -> Row {
             since(lost),
             back_s,
             ate_after * 100.0,
-            if back_s <= 1.0 { 1.0 } else { 0.0 },
+            pass_cell(&failed),
         ],
         note,
     }
