@@ -1023,7 +1023,8 @@ fn cases() -> Vec<Case> {
         done_when: Some(pass_column_done_when),
         ..fixed(
             "Kidnap at 1.5 s on a ghosted, misregistered, cluttered map, Figure8 3.2 s: as \
-             case 6, against the map-consistent truth (verdict: TRACKING again within 1 s)",
+             case 6, against the map-consistent truth (verdict: TRACKING again within 1 s, \
+             ATE from 0.5 s after it <= 1 cm)",
             KIDNAP_IMPERFECT_COLS,
             kidnap_imperfect,
         )
