@@ -37,11 +37,7 @@ impl NormalEquations {
         self.g = Vector6::zeros();
         self.count = 0;
         self.r2_sum = 0.0;
-        self.spread = ResidualSpread::new(self.spread_gate());
-    }
-
-    fn spread_gate(&self) -> f64 {
-        self.spread.gate()
+        self.spread = ResidualSpread::new(self.spread.gate());
     }
 
     /// One residual row `r` with the point-to-plane Jacobian of source point `s` and the
