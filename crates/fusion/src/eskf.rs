@@ -10,7 +10,9 @@
 //! translation in IMU axes) by [`pose_covariance`].
 //!
 //! IMU model: `accel = R^T (a_map - g_map) + b_a + n_a` (specific force),
-//! `gyro = omega + b_g + n_g`; biases are random walks.
+//! `gyro = omega + b_g + n_g`; biases are random walks. What the model lacks (the map's
+//! error, the IMU's scale and misalignment) is a position walk and a walk of MAP's rotation,
+//! which turns attitude and gravity together (see [`add_map_rotation_walk`]).
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3};
 
@@ -143,8 +145,9 @@ impl Model {
             dt,
         };
         let mut pn = propagate_covariance(&f.p, &blocks);
+        add_map_rotation_walk(&mut pn, &x.q, &x.g, self.sr2 * self.model_error_scale * dt);
         for i in 0..3 {
-            pn[(ROT + i, ROT + i)] += (self.sg2 + self.sr2 * self.model_error_scale) * dt;
+            pn[(ROT + i, ROT + i)] += self.sg2 * dt;
             pn[(POS + i, POS + i)] += self.sp2 * self.model_error_scale * dt;
             pn[(VEL + i, VEL + i)] += self.sa2 * dt;
             pn[(BA + i, BA + i)] += self.sba2 * dt;
@@ -152,6 +155,28 @@ impl Model {
         }
         f.p = (pn + pn.transpose()) * 0.5;
         f.x.t = t;
+    }
+}
+
+/// Adds the rotation model error as a random walk of MAP itself, variance `var` (rad^2) about
+/// each MAP axis: a fix made against a map that is warped or turned a little where the rig
+/// is turns the attitude and gravity in MAP together (`dtheta = R^T eps`,
+/// `dg = eps x g`), so the accelerometer still reads the same specific force. A walk of the
+/// attitude alone said that a fix's tilt is an attitude error the accelerometer would see:
+/// it either leaked into the acceleration or kept the map's local tilt out of the estimate
+/// (real depth against a fused map: 1.3 deg off the map's tilt where it warps).
+fn add_map_rotation_walk(p: &mut Cov18, q: &UnitQuaternion<f64>, g: &Vector3<f64>, var: f64) {
+    let rt = q.to_rotation_matrix().into_inner().transpose();
+    let gh = hat(g);
+    let rot_grav = rt * gh * var;
+    let grav_grav = gh * gh.transpose() * var;
+    for i in 0..3 {
+        p[(ROT + i, ROT + i)] += var;
+        for j in 0..3 {
+            p[(GRAV + i, GRAV + j)] += grav_grav[(i, j)];
+            p[(ROT + i, GRAV + j)] += rot_grav[(i, j)];
+            p[(GRAV + j, ROT + i)] += rot_grav[(i, j)];
+        }
     }
 }
 
@@ -446,6 +471,34 @@ mod tests {
         let t = steps as f64 * 0.004;
         let want = Vector3::new((w * t).sin(), 1.0 - (w * t).cos(), 0.0) * (a / w);
         assert!((f.x.v - want).norm() < 1e-5, "{:?} vs {want:?}", f.x.v);
+    }
+
+    #[test]
+    fn the_map_rotation_walk_turns_attitude_and_gravity_so_the_accelerometer_cannot_see_it() {
+        // A rig at rest, tilted 20 deg in a map whose gravity is tilted too: the walk's
+        // rotation variance is the rate asked for, gravity gets the tilt part of it, and the
+        // specific force at rest, f = R^T (0 - g), has no variance from it.
+        let q = UnitQuaternion::from_euler_angles(0.35, -0.2, 1.0);
+        let g = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.03)
+            * Vector3::new(0.0, 0.0, -9.81);
+        let var = 1e-4;
+        let mut p = Cov18::zeros();
+        add_map_rotation_walk(&mut p, &q, &g, var);
+        let rt = q.to_rotation_matrix().into_inner().transpose();
+        let f = rt * -g;
+        // df = [f]x dtheta - R^T dg (right perturbation of R, dg in MAP).
+        let mut h = SMatrix::<f64, 3, N>::zeros();
+        h.fixed_view_mut::<3, 3>(0, ROT).copy_from(&hat(&f));
+        h.fixed_view_mut::<3, 3>(0, GRAV).copy_from(&-rt);
+        let seen = h * p * h.transpose();
+        assert!(seen.norm() < 1e-12, "the accelerometer sees {seen}");
+        let prr = p.fixed_view::<3, 3>(ROT, ROT).into_owned();
+        assert!((prr - Matrix3::identity() * var).norm() < 1e-15);
+        // Gravity's variance: var g^2 about each horizontal axis, none along gravity.
+        let u = g.normalize();
+        let pgg = p.fixed_view::<3, 3>(GRAV, GRAV).into_owned();
+        assert!((u.transpose() * pgg * u)[(0, 0)].abs() < 1e-15);
+        assert!((pgg.trace() - 2.0 * var * g.norm_squared()).abs() < 1e-12);
     }
 
     #[test]

@@ -48,7 +48,8 @@ pub struct EskfParams {
     /// warped, ghosted) and the IMU has scale, misalignment and bias drift the white-noise
     /// model above does not have: integrated motion and map-registered fixes then disagree
     /// by about a centimetre and half a degree per second, and a filter that does not expect
-    /// it refuses right fixes as outliers.
+    /// it refuses right fixes as outliers. The rotation walk is one of MAP itself (a map
+    /// warped or turned where the rig is): attitude and gravity in MAP turn together.
     pub model_error_position: f64,
     pub model_error_rotation: f64,
     /// Initial 1-sigma of the origin pose: rotation (rad) and position (m).
