@@ -83,6 +83,40 @@ fn flight(trajectory: TrajectoryKind, seed: u64, secs: f64, with_thesis: bool, n
         );
     }
     assert!(!with_thesis || t_ate.is_finite());
+    filtered_poses_are_the_corrected_predictions(&r, &sim);
+}
+
+/// Each frame's filtered pose is its prediction when refused and, when accepted, the
+/// prediction corrected towards the truth: once the start is pulled in (0.5 s), the filtered
+/// poses are closer to it than the predictions the frames were registered from.
+fn filtered_poses_are_the_corrected_predictions(r: &RunResult, sim: &SimOutput) {
+    let truth = &sim.sequence.ground_truth;
+    let (mut prior, mut posterior, mut n) = (0.0, 0.0, 0usize);
+    for f in &r.frames {
+        let initial = simrun::pose(&f.initial_t_map_imu);
+        let filtered = simrun::pose(&f.filtered_t_map_imu);
+        if f.verdict.is_accepted() && f.t_capture_s >= 0.5 {
+            prior += simrun::error_at(truth, &initial, f.t_capture_s).0.powi(2);
+            posterior += simrun::error_at(truth, &filtered, f.t_capture_s).0.powi(2);
+            n += 1;
+        } else if !f.verdict.is_accepted() {
+            let (dp, dr) = maploc_geom::pose::pose_distance(&initial, &filtered);
+            assert!(
+                dp < 1e-9 && dr < 1e-9,
+                "refused frame at {} moved the state",
+                f.t_capture_s
+            );
+        }
+    }
+    println!(
+        "  frames' RMS error: prediction {:.2} mm, filtered {:.2} mm",
+        (prior / n as f64).sqrt() * 1e3,
+        (posterior / n as f64).sqrt() * 1e3
+    );
+    assert!(
+        posterior < prior,
+        "filtered {posterior} vs prediction {prior}"
+    );
 }
 
 #[test]

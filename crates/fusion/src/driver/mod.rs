@@ -165,11 +165,12 @@ impl<F: FrameFilter, R: Registrar, S: FrameSource> Halves for Inline<'_, F, R, S
             .pop_front()
             .expect("the schedule applies only started jobs");
         let outcome = self.loc.apply_correction(&correction);
+        let filtered = self.loc.imu.estimate_at(correction.t_capture).t_map_imu;
         self.out.frames.push(FrameLog::new(
             job,
             &correction,
-            outcome.verdict,
-            outcome.state,
+            outcome,
+            &filtered,
             processing_ns,
         ));
         self.out.timings.frame_total.add(processing_ns);

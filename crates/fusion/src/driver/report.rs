@@ -7,7 +7,7 @@ use maploc_geom::MonoTime;
 
 use super::events::Job;
 use crate::imu_side::FixStats;
-use crate::types::{Correction, PoseEstimate, TrackingState, Verdict};
+use crate::types::{Correction, FixOutcome, PoseEstimate, TrackingState, Verdict};
 
 /// Running min / max / mean of a duration in nanoseconds.
 #[derive(Copy, Clone, Debug, Default, PartialEq, Serialize)]
@@ -81,6 +81,11 @@ pub struct FrameLog {
     /// `tx ty tz qx qy qz qw`: what a user tuning on a replay compares with the truth.
     pub initial_t_map_imu: [f64; 7],
     pub registered_t_map_imu: Option<[f64; 7]>,
+    /// The estimate at capture time once this frame's correction was applied (the
+    /// prediction when it was refused): what the localizer concluded about the frame. The
+    /// live output between frames is the prediction from it, so the two differ by how well
+    /// the IMU's motion matches the map's from one frame to the next.
+    pub filtered_t_map_imu: [f64; 7],
     /// Wall time of prepare + register for this frame, ms.
     pub processing_ms: f64,
 }
@@ -175,14 +180,16 @@ impl RunResult {
 
 impl FrameLog {
     /// The log of `job`'s frame, whose `correction` got `verdict` and left the IMU side in
-    /// `state`; `processing_ns`: wall time of prepare + register.
+    /// `state`; `filtered`: the estimate at its capture time after it was applied;
+    /// `processing_ns`: wall time of prepare + register.
     pub fn new(
         job: &Job,
         correction: &Correction,
-        verdict: Verdict,
-        state: TrackingState,
+        outcome: FixOutcome,
+        filtered: &maploc_geom::Pose,
         processing_ns: u64,
     ) -> Self {
+        let FixOutcome { verdict, state } = outcome;
         let c = correction;
         let r = c.registration.as_ref();
         FrameLog {
@@ -216,6 +223,7 @@ impl FrameLog {
             }),
             initial_t_map_imu: tum_pose(&c.initial),
             registered_t_map_imu: r.map(|r| tum_pose(&r.transform)),
+            filtered_t_map_imu: tum_pose(filtered),
             processing_ms: processing_ns as f64 * 1e-6,
         }
     }

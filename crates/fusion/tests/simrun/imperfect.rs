@@ -158,20 +158,14 @@ pub fn state_share(r: &RunResult, from_s: f64, state: TrackingState) -> f64 {
     100.0 * tail.iter().filter(|e| e.state == state).count() as f64 / tail.len().max(1) as f64
 }
 
-/// Largest position error (m) against `truth` of the estimate just after each accepted fix
-/// was applied (the run log does not carry the fix's own pose: this is what accepting it
-/// did to the state).
+/// Largest position error (m) against `truth` of an accepted fix's filtered pose (the
+/// estimate at its capture time once it was applied): what accepting it did to the state.
 pub fn worst_after_accepted_fix(r: &RunResult, truth: &[StampedPose]) -> f64 {
-    let mut worst = 0.0f64;
-    for f in r.frames.iter().filter(|f| f.verdict.is_accepted()) {
-        let i = r
-            .estimates
-            .partition_point(|e| e.t.as_secs_f64() < f.t_applied_s - 1e-9);
-        if let (Some(e), Some(g)) = (r.estimates.get(i), truth.get(i)) {
-            worst = worst.max((e.t_map_imu.translation.vector - g.pose.translation.vector).norm());
-        }
-    }
-    worst
+    r.frames
+        .iter()
+        .filter(|f| f.verdict.is_accepted())
+        .map(|f| super::error_at(truth, &super::pose(&f.filtered_t_map_imu), f.t_capture_s).0)
+        .fold(0.0, f64::max)
 }
 
 /// Seconds from the first estimate to the first TRACKING one after which the state never

@@ -266,25 +266,33 @@ pub fn wrong_origin_case(seed: u64) -> (SimConfig, LocalizerParams) {
 /// With `MAPLOC_MATRIX_TRACE=1` (any value), each frame of `r` on stderr: state, verdict,
 /// fit, and how far the initial guess and the registration were from `truth` at the
 /// capture time. For diagnosing one case and seed (`MAPLOC_MATRIX_CASES`, one seed).
+/// A pose logged as TUM's `tx ty tz qx qy qz qw` (the frame log's).
+pub fn pose(v: &[f64; 7]) -> maploc_geom::Pose {
+    maploc_geom::Pose::from_parts(
+        nalgebra::Translation3::new(v[0], v[1], v[2]),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            v[6], v[3], v[4], v[5],
+        )),
+    )
+}
+
+/// Position (m) and rotation (rad) error of `p` against `truth` at time `t_s`.
+pub fn error_at(truth: &[StampedPose], p: &maploc_geom::Pose, t_s: f64) -> (f64, f64) {
+    let g = maploc_geom::pose::interpolate_at(truth, MonoTime::from_secs_f64(t_s))
+        .expect("capture inside the truth");
+    (
+        (p.translation.vector - g.translation.vector).norm(),
+        p.rotation.angle_to(&g.rotation),
+    )
+}
+
 pub fn trace_frames(r: &RunResult, truth: &[StampedPose], what: &str) {
     if std::env::var_os("MAPLOC_MATRIX_TRACE").is_none() {
         return;
     }
-    let pose = |v: &[f64; 7]| {
-        maploc_geom::Pose::from_parts(
-            nalgebra::Translation3::new(v[0], v[1], v[2]),
-            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                v[6], v[3], v[4], v[5],
-            )),
-        )
-    };
     let err = |p: &maploc_geom::Pose, t: f64| {
-        let g = maploc_geom::pose::interpolate_at(truth, MonoTime::from_secs_f64(t))
-            .expect("capture inside the truth");
-        (
-            (p.translation.vector - g.translation.vector).norm() * 100.0,
-            p.rotation.angle_to(&g.rotation).to_degrees(),
-        )
+        let (dp, dr) = error_at(truth, p, t);
+        (dp * 100.0, dr.to_degrees())
     };
     eprintln!("trace {what}: t state verdict inliers rmse_cm init_cm/deg reg_cm/deg moved_cm");
     for f in &r.frames {

@@ -12,7 +12,8 @@ use maploc_formats::sequence::SequenceIndex;
 use maploc_fusion::driver::{self, DriverParams, FrameSource, Progress, RunResult};
 use maploc_fusion::real_engines::{build_localizer, build_localizer_on, EngineParams};
 use maploc_fusion::{LocalizerParams, Mode};
-use maploc_geom::{CloudFrame, Point, PointCloud, Sequence, StampedPose};
+use maploc_geom::{CloudFrame, MonoTime, Point, PointCloud, Pose, Sequence, StampedPose};
+use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 
 use crate::config::Config;
 
@@ -207,6 +208,24 @@ pub fn trajectory(r: &RunResult) -> Vec<StampedPose> {
         .collect()
 }
 
+/// Each frame's estimate at its capture time once its correction was applied, TUM: what
+/// the localizer concluded about the frame, beside the live output between frames.
+pub fn filtered_poses(r: &RunResult) -> Vec<StampedPose> {
+    r.frames
+        .iter()
+        .map(|f| {
+            let [x, y, z, qx, qy, qz, qw] = f.filtered_t_map_imu;
+            StampedPose {
+                t: MonoTime::from_secs_f64(f.t_capture_s),
+                pose: Pose::from_parts(
+                    Translation3::new(x, y, z),
+                    UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz)),
+                ),
+            }
+        })
+        .collect()
+}
+
 fn ms(t: &maploc_fusion::driver::Timing) -> String {
     format!(
         "avg {:8.3} ms  max {:8.3} ms  min {:8.3} ms  (n={})",
@@ -259,7 +278,8 @@ pub fn evaluate(gt: &[StampedPose], est: &[StampedPose]) -> anyhow::Result<maplo
         .context("evaluating against ground truth")
 }
 
-/// Writes trajectory.txt, summary.json, sequence_<n>result.pcd and plot.svg into `dir`.
+/// Writes trajectory.txt, filtered.txt, summary.json, sequence_<n>result.pcd and plot.svg
+/// into `dir`.
 pub fn write_outputs(
     dir: &Path,
     n: u32,
@@ -273,6 +293,9 @@ pub fn write_outputs(
     let tpath = dir.join("trajectory.txt");
     maploc_formats::tum::write_tum(&tpath, &traj)
         .with_context(|| format!("cannot write {}", tpath.display()))?;
+    let fpath = dir.join("filtered.txt");
+    maploc_formats::tum::write_tum(&fpath, &filtered_poses(r))
+        .with_context(|| format!("cannot write {}", fpath.display()))?;
     let spath = dir.join("summary.json");
     let mut summary = serde_json::to_value(r).context("serializing the summary")?;
     summary["extra"] = extra;
