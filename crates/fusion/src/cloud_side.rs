@@ -52,6 +52,11 @@ pub struct CloudSide<F: FrameFilter, R: Registrar> {
     ranked: Vec<(f64, Registration)>,
     refined: Vec<Registration>,
     pending: Option<Pending>,
+    /// The previous frame's best hypothesis while acquiring around a prediction that is not
+    /// lost, with that frame's prediction: refined again on the next frame, moved by the
+    /// IMU's motion in between, so a right pose found once is not lost to a coarse ranking
+    /// that puts an alias above it on the next frame.
+    carried: Option<(Pose, Pose)>,
     /// What recent right (tracking) fits scored: the bound an acquired hypothesis must meet.
     fits: FitHistory,
     track_gate: TrackGate,
@@ -106,6 +111,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             ranked: Vec::with_capacity(starts.len()),
             refined: Vec::with_capacity(ra.refine_best.max(1)),
             pending: None,
+            carried: None,
             fits: FitHistory::default(),
             track_gate: TrackGate::default(),
             cursor: 0,
@@ -238,6 +244,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         }
         if !acquisition {
             self.pending = None;
+            self.carried = None;
             self.cursor = 0;
             return self.track(c, predicted);
         }
@@ -246,6 +253,11 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         // uncertain) the best hypothesis goes to the IMU side's innovation gate like any fix,
         // where refused ones that agree re-anchor (`reanchor`).
         let lost = predicted.state == TrackingState::Lost;
+        let carried = self
+            .carried
+            .take()
+            .filter(|_| !lost)
+            .map(|(hypothesis, then)| hypothesis * (then.inverse() * predicted.t_map_imu));
         if !lost {
             // Searching around a prediction that is not lost: the nearest starts first,
             // every frame (the grid is walked over frames only while LOST).
@@ -271,11 +283,15 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 3.0 * predicted.sigma_position(),
             )
         });
-        let Some((best, runner_up)) = self.acquire(&predicted.t_map_imu, within, &mut c.starts)
+        let Some((best, runner_up)) =
+            self.acquire(&predicted.t_map_imu, within, carried, &mut c.starts)
         else {
             c.rejected = Some(RejectReason::RegistrationFailed);
             return c;
         };
+        if !lost {
+            self.carried = Some((best.transform, predicted.t_map_imu));
+        }
         c.registration = Some(best);
         if let Err(r) = self.quality_gate(true).check(&best) {
             c.rejected = Some(r);
@@ -417,13 +433,15 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
 
     /// Multi-start: coarse registrations from a yaw x translation grid around the prediction
     /// (only the starts `within` (yaw rad, translation m) of it, when given) on a subsampled
-    /// source, the best few distinct ones refined at full effort; returns the
+    /// source, the best few distinct ones refined at full effort, and `carried` (the previous
+    /// frame's best moved by the IMU's motion) refined too unless one of them is it; returns the
     /// best refined result (highest inlier ratio, then lowest residual) and the best one that
     /// is a different hypothesis, if any.
     fn acquire(
         &mut self,
         predicted: &Pose,
         within: Option<(f64, f64)>,
+        carried: Option<Pose>,
         starts_tried: &mut u32,
     ) -> Option<(Registration, Option<Registration>)> {
         let ra = self.params.reacquire;
@@ -495,6 +513,18 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
                 }
             }
         }
+        if let Some(guess) = carried.filter(|g| {
+            self.refined
+                .iter()
+                .all(|r| distinct_poses(&r.transform, g, distinct))
+        }) {
+            *starts_tried += 1;
+            if let Ok(r) = self.registrar.align(&self.source, &guess, Effort::Refine) {
+                if r.converged {
+                    self.refined.push(r);
+                }
+            }
+        }
         let best = *self
             .refined
             .iter()
@@ -538,4 +568,112 @@ fn distinct_poses(a: &Pose, b: &Pose, distinct_m: f64) -> bool {
 /// as a tie-breaker.
 fn score(r: &Registration) -> f64 {
     r.inlier_ratio - r.inlier_rmse
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use maploc_geom::pose::pose_distance;
+    use maploc_geom::{Covariance6, MonoTime, Point};
+    use nalgebra::Matrix6;
+
+    struct PassThrough;
+    impl FrameFilter for PassThrough {
+        fn filter(&mut self, input: &PointCloud, out: &mut PointCloud) {
+            out.clone_from(input);
+        }
+    }
+
+    /// Two minima: on the first frame every start lands on `right`; afterwards a coarse
+    /// pass from anywhere and a refinement from farther than 5 cm land on `alias`, which
+    /// fits a little worse (a ghosted map's other layer).
+    struct TwoMinima {
+        right: Pose,
+        alias: Pose,
+        first_frame: bool,
+    }
+
+    impl Registrar for TwoMinima {
+        fn align(
+            &mut self,
+            _source: &PointCloud,
+            initial: &Pose,
+            effort: Effort,
+        ) -> Result<Registration, FusionError> {
+            let near = pose_distance(initial, &self.right).0 < 0.05 && effort != Effort::Coarse;
+            let (transform, inlier_ratio) = if self.first_frame || near {
+                (self.right, 1.0)
+            } else {
+                (self.alias, 0.97)
+            };
+            Ok(Registration {
+                transform,
+                iterations: 10,
+                converged: true,
+                fitness: 2.5e-5,
+                correspondences: 1000,
+                inlier_ratio,
+                inlier_rmse: 0.005,
+                information: Matrix6::identity() * 1e8,
+                covariance: Covariance6::identity() * 1e-8,
+            })
+        }
+    }
+
+    fn frame(t: MonoTime) -> CloudFrame {
+        let mut cloud = PointCloud::default();
+        cloud.points = (0..500)
+            .map(|i| Point::new((i % 25) as f32 * 0.1, (i / 25) as f32 * 0.1, 2.0))
+            .collect();
+        cloud.set_unorganized();
+        CloudFrame { t, cloud }
+    }
+
+    /// A start 30 cm off that the origin's stated covariance does not confirm yet.
+    fn unanchored(t: MonoTime, pose: Pose) -> PoseEstimate {
+        let mut covariance = Covariance6::identity() * 0.1f64.powi(2);
+        for i in 3..6 {
+            covariance[(i, i)] = 0.15f64.powi(2);
+        }
+        PoseEstimate {
+            t,
+            t_map_imu: pose,
+            velocity_map: Vector3::zeros(),
+            covariance,
+            velocity_covariance_map: None,
+            state: TrackingState::Degraded,
+            anchored: false,
+            quality: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_right_pose_found_while_acquiring_is_refined_again_on_the_next_frame_moved_by_the_imu() {
+        let p = LocalizerParams::default();
+        let right = Pose::translation(0.3, 0.0, 0.0);
+        let registrar = TwoMinima {
+            right,
+            alias: Pose::translation(0.3, 0.3, 0.0),
+            first_frame: true,
+        };
+        let g = Vector3::new(0.0, 0.0, -9.81);
+        let mut side = CloudSide::new(&p, PassThrough, registrar, g).unwrap();
+        let (t0, t1) = (MonoTime::from_secs_f64(1.0), MonoTime::from_secs_f64(1.1));
+        let first = side.on_frame(&frame(t0), &unanchored(t0, Pose::identity()));
+        assert!(first.acquisition);
+        assert_eq!(first.registration.unwrap().transform, right);
+        // The IMU says the rig moved 10 cm along y and turned 5 deg; the right pose moved so.
+        let motion = Pose::from_parts(
+            Translation3::new(0.0, 0.1, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.087),
+        );
+        side.registrar.right = right * motion;
+        side.registrar.first_frame = false;
+        let second = side.on_frame(&frame(t1), &unanchored(t1, motion));
+        let got = second.registration.unwrap().transform;
+        let (dt, dr) = pose_distance(&got, &(right * motion));
+        assert!(dt < 1e-9 && dr < 1e-9, "the second frame took {got:?}");
+        // Still acquiring: the second frame's best is carried on in turn.
+        assert!(side.carried.is_some());
+    }
 }
