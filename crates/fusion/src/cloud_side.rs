@@ -621,10 +621,12 @@ mod tests {
     }
 
     fn frame(t: MonoTime) -> CloudFrame {
-        let mut cloud = PointCloud::default();
-        cloud.points = (0..500)
-            .map(|i| Point::new((i % 25) as f32 * 0.1, (i / 25) as f32 * 0.1, 2.0))
-            .collect();
+        let mut cloud = PointCloud {
+            points: (0..500)
+                .map(|i| Point::new((i % 25) as f32 * 0.1, (i / 25) as f32 * 0.1, 2.0))
+                .collect(),
+            ..Default::default()
+        };
         cloud.set_unorganized();
         CloudFrame { t, cloud }
     }
