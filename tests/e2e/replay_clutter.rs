@@ -51,4 +51,24 @@ fn clutter_the_map_lacks_does_not_pull_tracking_off() {
         "{accepted} of {} frames accepted\n{stdout}",
         frames.len()
     );
+    // filtered.txt: a pose per frame, each at its capture time once its fix was applied.
+    let filtered = maploc_formats::tum::read_tum(dir.path().join("filtered.txt")).unwrap();
+    assert_eq!(filtered.len(), frames.len());
+    let gt = dir.path().join("sequence_1/groundtruth.txt");
+    let eval = maploc_e2e::maploc(&[
+        "eval",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        dir.path().join("filtered.txt").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let filtered_ate_cm = report["ate"]["translation_m"]["rmse"].as_f64().unwrap() * 100.0;
+    assert!(filtered_ate_cm < 2.0, "filtered ATE {filtered_ate_cm} cm");
 }

@@ -47,8 +47,10 @@ pub struct EskfParams {
     /// (rad/sqrt(s)). A fix is registered to a map made on another visit (offset by a few cm,
     /// warped, ghosted) and the IMU has scale, misalignment and bias drift the white-noise
     /// model above does not have: integrated motion and map-registered fixes then disagree
-    /// by about a centimetre and half a degree per second, and a filter that does not expect
-    /// it refuses right fixes as outliers. The rotation walk is one of MAP itself (a map
+    /// by centimetres and half a degree per second (real depth against a fused map, fixes at
+    /// 6 Hz: up to 2-4 cm from one frame to the next), and a filter that does not expect it
+    /// refuses right fixes as outliers. The most to expect: `model_error` learns the factor
+    /// on them, so a clean map and IMU keep a tight filter. The rotation walk is one of MAP itself (a map
     /// warped or turned where the rig is): attitude and gravity in MAP turn together.
     pub model_error_position: f64,
     pub model_error_rotation: f64,
@@ -87,7 +89,7 @@ impl Default for EskfParams {
             gyro_noise_density: 2.0e-4,
             accel_bias_random_walk: 1.0e-4,
             gyro_bias_random_walk: 1.0e-5,
-            model_error_position: 0.01,
+            model_error_position: 0.02,
             model_error_rotation: 0.5f64.to_radians(),
             initial_sigma_rotation: 5f64.to_radians(),
             initial_sigma_position: 0.10,

@@ -98,7 +98,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     println!("(thesis pipeline: {THESIS_MS_PER_FRAME} ms per 640x480 frame; the demo frames are 320x240)");
     for (label, _, _, dir) in &rows {
         println!(
-            "{label}: {}/{{trajectory.txt, summary.json, sequence_1result.pcd, plot.svg}}",
+            "{label}: {}/{{trajectory.txt, filtered.txt, summary.json, sequence_1result.pcd, plot.svg}}",
             dir.display()
         );
     }
