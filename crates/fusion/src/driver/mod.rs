@@ -27,7 +27,7 @@ use crate::localizer::Localizer;
 use crate::registrar::{FrameFilter, Registrar};
 use crate::types::{Correction, TrackingState};
 pub use events::{next_event, run_events, Event, Halves, Job, Next, Schedule};
-pub use report::{FinalState, FrameLog, Progress, RunResult, Timing, Timings};
+pub use report::{pose_from_tum, FinalState, FrameLog, Progress, RunResult, Timing, Timings};
 
 #[derive(Copy, Clone, Debug, Default, PartialEq, Serialize)]
 pub struct DriverParams {

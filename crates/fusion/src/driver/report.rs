@@ -235,6 +235,15 @@ fn tum_pose(p: &maploc_geom::Pose) -> [f64; 7] {
     [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
 }
 
+/// A pose the frame log holds in TUM's order, `tx ty tz qx qy qz qw`.
+pub fn pose_from_tum(v: &[f64; 7]) -> maploc_geom::Pose {
+    let [x, y, z, qx, qy, qz, qw] = *v;
+    maploc_geom::Pose::from_parts(
+        nalgebra::Translation3::new(x, y, z),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -266,15 +266,7 @@ pub fn wrong_origin_case(seed: u64) -> (SimConfig, LocalizerParams) {
 /// With `MAPLOC_MATRIX_TRACE=1` (any value), each frame of `r` on stderr: state, verdict,
 /// fit, and how far the initial guess and the registration were from `truth` at the
 /// capture time. For diagnosing one case and seed (`MAPLOC_MATRIX_CASES`, one seed).
-/// A pose logged as TUM's `tx ty tz qx qy qz qw` (the frame log's).
-pub fn pose(v: &[f64; 7]) -> maploc_geom::Pose {
-    maploc_geom::Pose::from_parts(
-        nalgebra::Translation3::new(v[0], v[1], v[2]),
-        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            v[6], v[3], v[4], v[5],
-        )),
-    )
-}
+pub use maploc_fusion::driver::pose_from_tum as pose;
 
 /// Position (m) and rotation (rad) error of `p` against `truth` at time `t_s`.
 pub fn error_at(truth: &[StampedPose], p: &maploc_geom::Pose, t_s: f64) -> (f64, f64) {

@@ -12,8 +12,7 @@ use maploc_formats::sequence::SequenceIndex;
 use maploc_fusion::driver::{self, DriverParams, FrameSource, Progress, RunResult};
 use maploc_fusion::real_engines::{build_localizer, build_localizer_on, EngineParams};
 use maploc_fusion::{LocalizerParams, Mode};
-use maploc_geom::{CloudFrame, MonoTime, Point, PointCloud, Pose, Sequence, StampedPose};
-use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+use maploc_geom::{CloudFrame, MonoTime, Point, PointCloud, Sequence, StampedPose};
 
 use crate::config::Config;
 
@@ -213,15 +212,9 @@ pub fn trajectory(r: &RunResult) -> Vec<StampedPose> {
 pub fn filtered_poses(r: &RunResult) -> Vec<StampedPose> {
     r.frames
         .iter()
-        .map(|f| {
-            let [x, y, z, qx, qy, qz, qw] = f.filtered_t_map_imu;
-            StampedPose {
-                t: MonoTime::from_secs_f64(f.t_capture_s),
-                pose: Pose::from_parts(
-                    Translation3::new(x, y, z),
-                    UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz)),
-                ),
-            }
+        .map(|f| StampedPose {
+            t: MonoTime::from_secs_f64(f.t_capture_s),
+            pose: driver::pose_from_tum(&f.filtered_t_map_imu),
         })
         .collect()
 }
