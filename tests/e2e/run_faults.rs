@@ -191,7 +191,8 @@ fn an_unplugged_camera_degrades_then_loses_keeps_the_watchdog_and_recovers_after
         median(&gaps)
     );
     assert!(recovered <= 1.0, "{recovered} s\n{stderr}");
-    assert!(s.odometry.last().unwrap().1.quality > 0);
+    let last = s.odometry.last().unwrap().1.quality;
+    assert!(last > 0, "the last ODOMETRY has quality {last}\n{stderr}");
     // Every change is in the log: the device's and the state's.
     for line in [
         "link lost",
