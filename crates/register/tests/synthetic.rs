@@ -12,6 +12,14 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use std::cell::RefCell;
 
+/// A noisy 320x240 frame of the furnished room seen from `truth`, voxelized at 5 cm.
+fn room_frame(truth: &Pose, seed: u64) -> maploc_geom::PointCloud {
+    voxelize(
+        &raycast_frame(&furnished_room(), truth, 320, 240, true, seed),
+        0.05,
+    )
+}
+
 fn runner(cases: u32) -> TestRunner {
     TestRunner::new_with_rng(
         Config {
@@ -138,10 +146,7 @@ fn corridor_reports_its_axis_as_unconstrained() {
 #[test]
 fn furnished_room_is_well_constrained() {
     let truth = look_at([3.0, 2.5, 1.4], [0.5, 0.3, 0.6]);
-    let frame = voxelize(
-        &raycast_frame(&furnished_room(), &truth, 320, 240, true, 2),
-        0.05,
-    );
+    let frame = room_frame(&truth, 2);
     let r = Icp::new(IcpParams::default())
         .unwrap()
         .align(room_index(), &frame, &(truth * offset(3, 0.05, 2.0)))
@@ -168,10 +173,7 @@ fn furnished_room_is_well_constrained() {
 #[test]
 fn coarse_point_to_point_option_and_other_kernels_also_converge() {
     let truth = look_at([2.0, 2.0, 1.2], [6.0, 5.0, 1.0]);
-    let frame = voxelize(
-        &raycast_frame(&furnished_room(), &truth, 320, 240, true, 4),
-        0.05,
-    );
+    let frame = room_frame(&truth, 4);
     let init = truth * offset(9, 0.1, 5.0);
     for params in [
         IcpParams {
@@ -208,10 +210,7 @@ fn coarse_point_to_point_option_and_other_kernels_also_converge() {
 #[test]
 fn align_near_starts_the_schedule_at_the_given_gate_and_restores_it() {
     let truth = look_at([3.0, 2.5, 1.4], [0.5, 0.3, 0.6]);
-    let mut frame = voxelize(
-        &raycast_frame(&furnished_room(), &truth, 320, 240, true, 4),
-        0.05,
-    );
+    let mut frame = room_frame(&truth, 4);
     let clutter = frame.len() / 4;
     for k in 0..clutter {
         // A slab 0.6 x 0.6 x 0.3 m about 1.2 m in front of the camera, in its own frame.
@@ -243,10 +242,7 @@ fn align_near_starts_the_schedule_at_the_given_gate_and_restores_it() {
 #[test]
 fn a_ghosted_wall_does_not_pull_the_fit_onto_its_ghost() {
     let truth = look_at([3.0, 2.5, 1.4], [0.5, 0.3, 0.6]);
-    let frame = voxelize(
-        &raycast_frame(&furnished_room(), &truth, 320, 240, true, 7),
-        0.05,
-    );
+    let frame = room_frame(&truth, 7);
     let mut map = surface_map(&furnished_room(), 0.02, None);
     let ghost: Vec<_> = map
         .points
