@@ -257,7 +257,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
             .carried
             .take()
             .filter(|_| !lost)
-            .map(|(hypothesis, then)| hypothesis * (then.inverse() * predicted.t_map_imu));
+            .map(|(hypothesis, then)| moved_by_imu(&hypothesis, &then, &predicted.t_map_imu));
         if !lost {
             // Searching around a prediction that is not lost: the nearest starts first,
             // every frame (the grid is walked over frames only while LOST).
@@ -403,7 +403,7 @@ impl<F: FrameFilter, R: Registrar> CloudSide<F, R> {
         t_capture: maploc_geom::MonoTime,
         predicted: &PoseEstimate,
     ) -> Option<Registration> {
-        let guess = p.hypothesis * (p.predicted.inverse() * predicted.t_map_imu);
+        let guess = moved_by_imu(&p.hypothesis, &p.predicted, &predicted.t_map_imu);
         let reg = self
             .registrar
             .align(&self.source, &guess, Effort::Full)
@@ -556,6 +556,12 @@ fn within_prediction(
         return false;
     };
     (z.transpose() * s_inv * z)[(0, 0)] <= gate
+}
+
+/// A `hypothesis` found when the IMU side predicted `then`, moved by the IMU's motion since
+/// (`then` to `now`): right even while the absolute prediction is off.
+fn moved_by_imu(hypothesis: &Pose, then: &Pose, now: &Pose) -> Pose {
+    hypothesis * (then.inverse() * now)
 }
 
 /// Two hypotheses are different when they are `distinct_m` apart, rotation counted at 1 m.

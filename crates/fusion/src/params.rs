@@ -50,8 +50,9 @@ pub struct EskfParams {
     /// by centimetres and half a degree per second (real depth against a fused map, fixes at
     /// 6 Hz: up to 2-4 cm from one frame to the next), and a filter that does not expect it
     /// refuses right fixes as outliers. The most to expect: `model_error` learns the factor
-    /// on them, so a clean map and IMU keep a tight filter. The rotation walk is one of MAP itself (a map
-    /// warped or turned where the rig is): attitude and gravity in MAP turn together.
+    /// on them, so a clean map and IMU keep a tight filter. The rotation walk is one of MAP
+    /// itself (a map warped or turned where the rig is): attitude and gravity in MAP turn
+    /// together.
     pub model_error_position: f64,
     pub model_error_rotation: f64,
     /// Initial 1-sigma of the origin pose: rotation (rad) and position (m).

@@ -179,9 +179,9 @@ impl RunResult {
 }
 
 impl FrameLog {
-    /// The log of `job`'s frame, whose `correction` got `verdict` and left the IMU side in
-    /// `state`; `filtered`: the estimate at its capture time after it was applied;
-    /// `processing_ns`: wall time of prepare + register.
+    /// The log of `job`'s frame, whose `correction` had `outcome` (its verdict and the IMU
+    /// side's state after it); `filtered`: the estimate at its capture time after it was
+    /// applied; `processing_ns`: wall time of prepare + register.
     pub fn new(
         job: &Job,
         correction: &Correction,

@@ -37,7 +37,7 @@ impl NormalEquations {
         self.g = Vector6::zeros();
         self.count = 0;
         self.r2_sum = 0.0;
-        self.spread = ResidualSpread::new(self.spread.gate());
+        self.spread.clear();
     }
 
     /// One residual row `r` with the point-to-plane Jacobian of source point `s` and the

@@ -26,13 +26,10 @@ impl ResidualSpread {
         }
     }
 
-    /// The gate it was made for.
-    pub fn gate(&self) -> f64 {
-        if self.bin_width > 0.0 {
-            self.bin_width * BINS as f64
-        } else {
-            f64::INFINITY
-        }
+    /// Drops every residual, keeping the gate.
+    pub fn clear(&mut self) {
+        self.counts = [0; BINS];
+        self.total = 0;
     }
 
     #[inline]
