@@ -263,9 +263,7 @@ pub fn wrong_origin_case(seed: u64) -> (SimConfig, LocalizerParams) {
     (cfg, p)
 }
 
-/// With `MAPLOC_MATRIX_TRACE=1` (any value), each frame of `r` on stderr: state, verdict,
-/// fit, and how far the initial guess and the registration were from `truth` at the
-/// capture time. For diagnosing one case and seed (`MAPLOC_MATRIX_CASES`, one seed).
+/// A pose the frame log holds in TUM's order.
 pub use maploc_fusion::driver::pose_from_tum as pose;
 
 /// Position (m) and rotation (rad) error of `p` against `truth` at time `t_s`.
@@ -278,6 +276,9 @@ pub fn error_at(truth: &[StampedPose], p: &maploc_geom::Pose, t_s: f64) -> (f64,
     )
 }
 
+/// With `MAPLOC_MATRIX_TRACE=1` (any value), each frame of `r` on stderr: state, verdict,
+/// fit, and how far the initial guess and the registration were from `truth` at the
+/// capture time. For diagnosing one case and seed (`MAPLOC_MATRIX_CASES`, one seed).
 pub fn trace_frames(r: &RunResult, truth: &[StampedPose], what: &str) {
     if std::env::var_os("MAPLOC_MATRIX_TRACE").is_none() {
         return;
